@@ -1,0 +1,6 @@
+# SPDX-License-Identifier: Apache-2.0
+function(langsvr_set_warnings target)
+  if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+    target_compile_options(${target} PRIVATE -Wall -Wextra -Wpedantic -Wno-unused-parameter)
+  endif()
+endfunction()

@@ -1,0 +1,51 @@
+// SPDX-License-Identifier: Apache-2.0
+/// @file image.h
+/// @brief Interleaved images (row-major, channels innermost) and their file formats.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace langsvr {
+
+/// Interleaved image with `channels` values per pixel, row-major, top row first.
+template <class T>
+struct ImageT {
+    int width = 0;
+    int height = 0;
+    int channels = 0;
+    std::vector<T> data;
+
+    ImageT() = default;
+    ImageT(int w, int h, int c, T fill = T{}) : width(w), height(h), channels(c), data(size_t(w) * h * c, fill) {}
+    size_t num_pixels() const { return size_t(width) * height; }
+    T& at(int x, int y, int c) { return data[(size_t(y) * width + x) * channels + c]; }
+    const T& at(int x, int y, int c) const { return data[(size_t(y) * width + x) * channels + c]; }
+    bool empty() const { return data.empty(); }
+};
+
+using Image8 = ImageT<uint8_t>;   ///< 8-bit images, the storage format of training photos
+using ImageF = ImageT<float>;     ///< float images: renders, depth, features
+
+/// Reads a PNG or JPEG (any bit depth the decoder supports) as 8-bit. Throws Error naming the file.
+Image8 read_image8(const std::string& path);
+/// Reads a PNG, JPEG or EXR as float. 8-bit values map to [0,1]; 16-bit PNG values keep their
+/// integer value (so a 16-bit depth PNG gives millimetres or whatever unit it was written in).
+ImageF read_image_float(const std::string& path);
+/// Writes an 8-bit PNG (1, 3 or 4 channels) through a temporary file and a rename.
+void write_png(const std::string& path, const Image8& image);
+/// Writes a float image as an OpenEXR file (any channel count; 1 -> "Y", 3 -> "R,G,B",
+/// otherwise "c000".."cNNN"), through a temporary file and a rename.
+void write_exr(const std::string& path, const ImageF& image);
+
+/// Float [0,1] -> 8-bit with rounding and clamping.
+Image8 to_image8(const ImageF& image);
+/// 8-bit -> float [0,1].
+ImageF to_image_float(const Image8& image);
+/// Area-averaging resize (box filter), for downscaling training images.
+Image8 resize_area(const Image8& image, int new_width, int new_height);
+/// Composites RGBA onto a constant background colour; returns RGB.
+Image8 composite_rgba(const Image8& rgba, float background);
+
+}  // namespace langsvr

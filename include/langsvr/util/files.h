@@ -1,0 +1,23 @@
+// SPDX-License-Identifier: Apache-2.0
+/// @file files.h
+/// @brief Crash-safe file writing and whole-file reading with clear errors.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+namespace langsvr {
+
+/// Writes through `write_to(temp_path)` into a temporary file beside `path`, flushes it to disk,
+/// then renames it over `path`. A crash or an exception never leaves a half-written `path`; on
+/// failure the temporary file is removed and Error(io_error) names `path`.
+void write_file_atomically(const std::string& path, const std::function<void(const std::string& temp_path)>& write_to);
+/// Same, for an in-memory buffer.
+void write_file_atomically(const std::string& path, const void* data, size_t size);
+/// Reads a whole file; Error(io_error) naming the file if it cannot be read.
+std::vector<uint8_t> read_file_bytes(const std::string& path);
+std::string read_file_text(const std::string& path);
+
+}  // namespace langsvr

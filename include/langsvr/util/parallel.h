@@ -1,0 +1,60 @@
+// SPDX-License-Identifier: Apache-2.0
+/// @file parallel.h
+/// @brief The CPU backend's only threading primitive: a blocking parallel-for.
+#pragma once
+
+#include <algorithm>
+#include <atomic>
+#include <cstddef>
+#include <thread>
+#include <vector>
+
+namespace langsvr {
+
+/// Number of worker threads the CPU backend uses (LANGSVR_NUM_THREADS overrides the hardware count).
+int num_threads();
+
+/// Calls fn(i, thread_index) for i in [0, n). Items are handed out dynamically in chunks, so the
+/// call order is not deterministic: use it only where each i writes its own outputs.
+template <class Fn>
+void parallel_for(size_t n, Fn&& fn, size_t chunk = 1) {
+    const int threads = int(std::min<size_t>(size_t(num_threads()), (n + chunk - 1) / std::max<size_t>(chunk, 1)));
+    if (threads <= 1) {
+        for (size_t i = 0; i < n; ++i) fn(i, 0);
+        return;
+    }
+    std::atomic<size_t> next{0};
+    auto worker = [&](int t) {
+        for (;;) {
+            const size_t begin = next.fetch_add(chunk);
+            if (begin >= n) break;
+            const size_t end = std::min(n, begin + chunk);
+            for (size_t i = begin; i < end; ++i) fn(i, t);
+        }
+    };
+    std::vector<std::thread> pool;
+    for (int t = 1; t < threads; ++t) pool.emplace_back(worker, t);
+    worker(0);
+    for (auto& th : pool) th.join();
+}
+
+/// Calls fn(i, thread_index) with a fixed assignment i -> thread (i % threads), so per-thread
+/// accumulators give results that do not depend on timing. Returns the thread count used.
+template <class Fn>
+int parallel_for_static(size_t n, int threads, Fn&& fn) {
+    threads = std::max(1, threads);
+    if (threads == 1) {
+        for (size_t i = 0; i < n; ++i) fn(i, 0);
+        return 1;
+    }
+    auto worker = [&](int t) {
+        for (size_t i = size_t(t); i < n; i += size_t(threads)) fn(i, t);
+    };
+    std::vector<std::thread> pool;
+    for (int t = 1; t < threads; ++t) pool.emplace_back(worker, t);
+    worker(0);
+    for (auto& th : pool) th.join();
+    return threads;
+}
+
+}  // namespace langsvr

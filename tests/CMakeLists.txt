@@ -1,0 +1,29 @@
+# SPDX-License-Identifier: Apache-2.0
+# One doctest executable per folder of tests/unit (one module each), registered with CTest.
+# Folders are globbed, so a new module's tests need no edit here.
+
+# Tests that read ../shared (real datasets, CLIP data) find it here; they skip when it is absent.
+set(LANGSVR_SHARED_DIR "${CMAKE_SOURCE_DIR}/../shared" CACHE PATH "The project's shared/ folder")
+
+add_library(langsvr_test_support STATIC support/test_main.cpp support/test_support.cpp)
+target_link_libraries(langsvr_test_support PUBLIC langsvr doctest::doctest fmt::fmt)
+target_include_directories(langsvr_test_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/support
+                           ${CMAKE_SOURCE_DIR}/src)
+target_compile_definitions(langsvr_test_support PUBLIC
+  LANGSVR_SHARED_DIR="${LANGSVR_SHARED_DIR}" LANGSVR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
+
+file(GLOB LANGSVR_TEST_MODULES LIST_DIRECTORIES true "${CMAKE_CURRENT_SOURCE_DIR}/unit/*")
+foreach(module_dir ${LANGSVR_TEST_MODULES})
+  if(IS_DIRECTORY ${module_dir})
+    get_filename_component(module ${module_dir} NAME)
+    file(GLOB module_sources CONFIGURE_DEPENDS "${module_dir}/*.cpp")
+    if(module_sources)
+      add_executable(test_${module} ${module_sources})
+      target_link_libraries(test_${module} PRIVATE langsvr_test_support nlohmann_json::nlohmann_json
+                            OpenEXR::OpenEXR langsvr_stb)
+      langsvr_set_warnings(test_${module})
+      add_test(NAME ${module} COMMAND test_${module})
+      set_tests_properties(${module} PROPERTIES TIMEOUT 900)
+    endif()
+  endif()
+endforeach()
