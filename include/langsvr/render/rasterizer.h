@@ -1,0 +1,127 @@
+// SPDX-License-Identifier: Apache-2.0
+/// @file rasterizer.h
+/// @brief The CPU reference rasterizer of sparse voxels: forward and backward.
+///
+/// Algorithm (shared with the CUDA backend):
+///  1. Each voxel's box is projected; voxels wholly behind the near plane or off screen are culled.
+///     Its corners' octants relative to the camera centre form an octant bitset.
+///  2. The voxel is listed once per touched 16x16 tile and per octant in its bitset. Each tile's
+///     list is sorted by path XOR repeat_octant(q): for a ray whose direction lies in octant q this
+///     is exact front-to-back order (a depth-first walk of the implicit octree that visits the near
+///     child first), with no per-pixel sorting and no float depth.
+///  3. Each pixel walks its tile's list, keeping entries of its own ray octant, intersects the
+///     voxel box exactly, integrates K samples of the trilinear exp-linear density into
+///     alpha = 1 - exp(-I), and composites the requested channels until transmittance < 1e-4.
+///  4. Backward recomputes each pixel's hits and walks them in reverse with exact suffix terms
+///     (no division by 1 - alpha), scattering gradients to corner densities, SH, features and
+///     confidence. Per-thread accumulators over a fixed tile-to-thread assignment make the result
+///     independent of timing.
+/// Outputs are per pixel: RGB (+ background * T), depth (z-depth of each voxel's segment
+/// midpoint, composited, not normalized by alpha), outward normal (composited), k-channel
+/// feature, raw confidence (composited; the sigmoid is applied by losses), final transmittance T.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <vector>
+
+#include "langsvr/camera.h"
+#include "langsvr/grid/octree_grid.h"
+
+namespace langsvr::raster {
+
+inline constexpr int kTileSize = 16;
+inline constexpr int kShCoeffStride = 48;  ///< floats of SH per voxel: 16 coefficients x RGB
+
+/// Bit set of rendered channels; transmittance is always produced.
+enum Channels : uint32_t {
+    channel_rgb = 1u << 0,
+    channel_depth = 1u << 1,
+    channel_normal = 1u << 2,
+    channel_feature = 1u << 3,
+    channel_confidence = 1u << 4,
+};
+
+struct RenderSettings {
+    int sh_degree = 3;                       ///< SH degrees used for colour (0..3)
+    int samples_per_voxel = 1;               ///< K midpoint samples per voxel segment (1..3)
+    double density_scale = 100.0;            ///< optical depth = scale * segment length * sigma
+    double near_plane = 0.02;                ///< camera-space z below which nothing is rendered
+    double min_alpha = 1e-5;                 ///< voxels with smaller alpha are skipped
+    double max_alpha = 0.99999;              ///< alpha is clamped here (keeps T > 0)
+    double early_stop_transmittance = 1e-4;  ///< a pixel stops once T falls below this
+    bool use_background = false;             ///< add T * background to RGB
+    std::array<float, 3> background{0, 0, 0};
+    bool track_max_weight = false;           ///< record each voxel's max blending weight
+};
+
+/// Views of the scene's parameters in the scalar type being rendered (float, or double for
+/// gradient checks). Pointers for channels that are not rendered may be null.
+template <class T>
+struct SceneParams {
+    const T* density = nullptr;     ///< [M] raw density on grid points
+    const T* sh = nullptr;          ///< [N, 16, 3]
+    const T* feature = nullptr;     ///< [N, feature_dim]
+    int feature_dim = 0;
+    const T* confidence = nullptr;  ///< [N]
+};
+
+/// What the forward pass keeps for the backward pass.
+struct BinnedVoxels {
+    std::vector<uint32_t> tile_offsets;  ///< [tiles + 1] ranges into entries
+    std::vector<uint32_t> entries;       ///< octant << 29 | voxel, sorted front to back per octant
+    std::vector<int32_t> pixel_rect;     ///< [N, 4] x0, y0, x1, y1 inclusive pixel bounds
+};
+
+template <class T>
+struct RenderResult {
+    int width = 0, height = 0, feature_dim = 0;
+    uint32_t channels = 0;
+    std::vector<T> rgb;            ///< [H, W, 3]
+    std::vector<T> depth;          ///< [H, W]
+    std::vector<T> normal;         ///< [H, W, 3] world space
+    std::vector<T> feature;        ///< [H, W, k]
+    std::vector<T> confidence;     ///< [H, W]
+    std::vector<T> transmittance;  ///< [H, W]
+    std::vector<float> max_weight;  ///< [N] if settings.track_max_weight
+    // Cached for backward:
+    BinnedVoxels binned;
+    std::vector<T> voxel_rgb;           ///< [N, 3] colour per voxel for this camera
+    std::vector<uint8_t> voxel_rgb_active;  ///< [N, 3] 1 where the colour clamp let it through
+};
+
+/// dL/d(output) for each output; null pointers mean zero.
+template <class T>
+struct OutputGradients {
+    const T* rgb = nullptr;
+    const T* depth = nullptr;
+    const T* normal = nullptr;
+    const T* feature = nullptr;
+    const T* confidence = nullptr;
+    const T* transmittance = nullptr;
+};
+
+/// Parameter gradients; each non-null buffer is ADDED to. priority gets sum |dL/dalpha * alpha|
+/// per voxel, the subdivision priority.
+template <class T>
+struct ParamGradients {
+    T* density = nullptr;     ///< [M]
+    T* sh = nullptr;          ///< [N, 16, 3]
+    T* feature = nullptr;     ///< [N, k]
+    T* confidence = nullptr;  ///< [N]
+    double* priority = nullptr;  ///< [N]
+};
+
+/// Renders `channels` of the scene for one camera. Throws Error for invalid settings.
+template <class T>
+void render_forward(const Grid& grid, const SceneParams<T>& params, const Camera& camera,
+                    const RenderSettings& settings, uint32_t channels, RenderResult<T>& out);
+
+/// Back-propagates output gradients to parameter gradients; `forward` must be the result of
+/// render_forward with the same arguments.
+template <class T>
+void render_backward(const Grid& grid, const SceneParams<T>& params, const Camera& camera,
+                     const RenderSettings& settings, const RenderResult<T>& forward,
+                     const OutputGradients<T>& dL_doutput, ParamGradients<T>& dL_dparams);
+
+}  // namespace langsvr::raster

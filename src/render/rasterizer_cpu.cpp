@@ -1,0 +1,416 @@
+// SPDX-License-Identifier: Apache-2.0
+// CPU reference rasterizer. See rasterizer.h for the algorithm; the per-element math lives in
+// voxel_math.h and is shared with the CUDA backend.
+#include "langsvr/render/rasterizer.h"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <bit>
+#include <cmath>
+
+#include "langsvr/grid/morton.h"
+#include "langsvr/render/voxel_math.h"
+#include "langsvr/util/parallel.h"
+
+namespace langsvr::raster {
+
+namespace {
+
+/// A pixel's primary ray in world space.
+template <class T>
+struct PixelRay {
+    Vec3<T> origin, dir, inv_dir;
+    T t_min;    ///< ray distance of the near plane
+    T z_scale;  ///< ray distance -> camera z-depth
+    unsigned octant;
+};
+
+template <class T>
+PixelRay<T> make_ray(const Camera& cam, int px, int py, double near_plane) {
+    const Vec3d dc = cam.camera_direction(px + 0.5, py + 0.5);
+    const double len = norm(dc);
+    const Vec3d dw = cam.to_world_direction(dc) / len;
+    PixelRay<T> r;
+    r.origin = Vec3<T>(cam.position);
+    r.dir = Vec3<T>(dw);
+    auto inv = [](double v) { return v != 0.0 ? 1.0 / v : (std::signbit(v) ? -1e300 : 1e300); };
+    r.inv_dir = Vec3<T>(Vec3d{inv(dw.x), inv(dw.y), inv(dw.z)});
+    r.t_min = T(near_plane * len);
+    r.z_scale = T(1.0 / len);
+    r.octant = direction_octant(r.dir);
+    return r;
+}
+
+void validate(const Camera& camera, const RenderSettings& s, uint32_t channels, int feature_dim) {
+    validate_camera(camera, "render camera");
+    if (s.sh_degree < 0 || s.sh_degree > 3)
+        throw Error(Status::invalid_argument, fmt::format("render: sh_degree {} out of range 0..3", s.sh_degree));
+    if (s.samples_per_voxel < 1 || s.samples_per_voxel > kMaxSamplesPerVoxel)
+        throw Error(Status::invalid_argument, fmt::format("render: samples_per_voxel {} out of range 1..3", s.samples_per_voxel));
+    if (!(s.near_plane > 0)) throw Error(Status::invalid_argument, "render: near_plane must be positive");
+    if ((channels & channel_feature) && feature_dim <= 0)
+        throw Error(Status::invalid_argument, "render: feature channel requested but the scene has no features");
+}
+
+/// Gathers voxel v's 8 corner densities.
+template <class T>
+inline void corner_density(const Grid& grid, const T* density, size_t v, T g[8]) {
+    const uint32_t* c = &grid.corners[v * 8];
+    for (int i = 0; i < 8; ++i) g[i] = density[c[i]];
+}
+
+/// Projection, culling and binning: fills out.binned.
+void bin_voxels(const Grid& grid, const Camera& cam, double near_plane, BinnedVoxels& out) {
+    const size_t n = grid.num_voxels();
+    const int W = cam.width, H = cam.height;
+    const int tiles_x = (W + kTileSize - 1) / kTileSize, tiles_y = (H + kTileSize - 1) / kTileSize;
+    out.pixel_rect.assign(n * 4, -1);
+    std::vector<uint8_t> octants(n, 0);
+    parallel_for(n, [&](size_t v, int) {
+        const Vec3d lo = grid.voxel_min(v);
+        const double s = grid.voxel_size(v);
+        double umin = 1e300, umax = -1e300, vmin = 1e300, vmax = -1e300;
+        int in_front = 0;
+        unsigned bits = 0;
+        for (unsigned c = 0; c < 8; ++c) {
+            const Vec3d p = lo + Vec3d{double((c >> 2) & 1), double((c >> 1) & 1), double(c & 1)} * s;
+            bits |= 1u << ((unsigned(p.x < cam.position.x) << 2) | (unsigned(p.y < cam.position.y) << 1) |
+                           unsigned(p.z < cam.position.z));
+            const Vec3d q = cam.to_camera(p);
+            if (q.z <= near_plane) continue;
+            ++in_front;
+            const double u = cam.fx * q.x / q.z + cam.cx, w = cam.fy * q.y / q.z + cam.cy;
+            umin = std::min(umin, u);
+            umax = std::max(umax, u);
+            vmin = std::min(vmin, w);
+            vmax = std::max(vmax, w);
+        }
+        if (in_front == 0) return;
+        int x0, x1, y0, y1;
+        if (in_front < 8) {
+            // The box crosses the near plane: its projection is unbounded, so take the whole image.
+            x0 = 0, y0 = 0, x1 = W - 1, y1 = H - 1;
+        } else {
+            // Pixel centres px + 0.5 inside [umin, umax], widened by one pixel against rounding.
+            x0 = int(std::max(0.0, std::floor(umin - 0.5)));
+            y0 = int(std::max(0.0, std::floor(vmin - 0.5)));
+            x1 = int(std::min(double(W - 1), std::ceil(umax - 0.5)));
+            y1 = int(std::min(double(H - 1), std::ceil(vmax - 0.5)));
+            if (umax < 0 || vmax < 0 || umin > W || vmin > H || x0 > x1 || y0 > y1) return;
+        }
+        int32_t* r = &out.pixel_rect[v * 4];
+        r[0] = x0, r[1] = y0, r[2] = x1, r[3] = y1;
+        octants[v] = uint8_t(bits);
+    }, 2048);
+
+    const size_t tiles = size_t(tiles_x) * tiles_y;
+    std::vector<uint32_t> count(tiles + 1, 0);
+    for (size_t v = 0; v < n; ++v) {
+        const int32_t* r = &out.pixel_rect[v * 4];
+        if (r[0] < 0) continue;
+        const uint32_t dup = uint32_t(std::popcount(unsigned(octants[v])));
+        for (int ty = r[1] / kTileSize; ty <= r[3] / kTileSize; ++ty)
+            for (int tx = r[0] / kTileSize; tx <= r[2] / kTileSize; ++tx) count[size_t(ty) * tiles_x + tx] += dup;
+    }
+    out.tile_offsets.assign(tiles + 1, 0);
+    for (size_t t = 0; t < tiles; ++t) out.tile_offsets[t + 1] = out.tile_offsets[t] + count[t];
+    out.entries.resize(out.tile_offsets[tiles]);
+    std::vector<uint32_t> fill(out.tile_offsets.begin(), out.tile_offsets.end() - 1);
+    for (size_t v = 0; v < n; ++v) {
+        const int32_t* r = &out.pixel_rect[v * 4];
+        if (r[0] < 0) continue;
+        for (int ty = r[1] / kTileSize; ty <= r[3] / kTileSize; ++ty)
+            for (int tx = r[0] / kTileSize; tx <= r[2] / kTileSize; ++tx)
+                for (uint32_t q = 0; q < 8; ++q)
+                    if (octants[v] & (1u << q)) out.entries[fill[size_t(ty) * tiles_x + tx]++] = (q << 29) | uint32_t(v);
+    }
+    // Per tile, sort by path XOR octant mask: exact front-to-back order for each ray octant.
+    parallel_for(tiles, [&](size_t t, int) {
+        auto key = [&](uint32_t e) { return grid.paths[e & 0x1fffffffu] ^ repeat_octant(e >> 29); };
+        std::sort(out.entries.begin() + out.tile_offsets[t], out.entries.begin() + out.tile_offsets[t + 1],
+                  [&](uint32_t a, uint32_t b) { return key(a) < key(b); });
+    });
+}
+
+/// One voxel a pixel's ray passes through with non-negligible alpha.
+template <class T>
+struct Hit {
+    uint32_t voxel;
+    T a, b;        ///< ray segment inside the voxel
+    T optical;     ///< I
+    T alpha;
+    T trans;       ///< transmittance before this voxel
+};
+
+/// Walks one pixel's tile list front to back and calls on_hit(hit) for every contributing
+/// voxel, stopping at early termination. Returns the final transmittance. Forward and backward
+/// both use this walk, so they see exactly the same hits.
+template <class T, class OnHit>
+T walk_pixel(const Grid& grid, const T* density, const BinnedVoxels& binned, size_t tile, int px, int py,
+             const PixelRay<T>& ray, const RenderSettings& s, OnHit&& on_hit) {
+    T trans = T(1);
+    const T scale = T(s.density_scale);
+    for (uint32_t i = binned.tile_offsets[tile]; i < binned.tile_offsets[tile + 1]; ++i) {
+        const uint32_t e = binned.entries[i];
+        if ((e >> 29) != ray.octant) continue;
+        const uint32_t v = e & 0x1fffffffu;
+        const int32_t* r = &binned.pixel_rect[size_t(v) * 4];
+        if (px < r[0] || px > r[2] || py < r[1] || py > r[3]) continue;
+        const Vec3<T> lo(grid.voxel_min(v));
+        const T size = T(grid.voxel_size(v));
+        T a, b;
+        if (!ray_box(ray.origin, ray.inv_dir, lo, lo + Vec3<T>{size, size, size}, a, b)) continue;
+        a = std::max(a, ray.t_min);
+        if (!(b > a)) continue;
+        T g[8];
+        corner_density(grid, density, v, g);
+        const T optical = voxel_optical_depth(ray.origin, ray.dir, a, b, lo, size, g, s.samples_per_voxel, scale, (T*)nullptr);
+        const T alpha = std::min(T(s.max_alpha), T(1) - std::exp(-optical));
+        if (alpha < T(s.min_alpha)) continue;
+        on_hit(Hit<T>{v, a, b, optical, alpha, trans});
+        trans *= T(1) - alpha;
+        if (trans < T(s.early_stop_transmittance)) break;
+    }
+    return trans;
+}
+
+}  // namespace
+
+template <class T>
+void render_forward(const Grid& grid, const SceneParams<T>& params, const Camera& cam, const RenderSettings& s,
+                    uint32_t channels, RenderResult<T>& out) {
+    validate(cam, s, channels, params.feature_dim);
+    const int W = cam.width, H = cam.height, k = params.feature_dim;
+    const size_t n = grid.num_voxels(), npix = size_t(W) * H;
+    out.width = W;
+    out.height = H;
+    out.channels = channels;
+    out.feature_dim = (channels & channel_feature) ? k : 0;
+    auto sized = [&](std::vector<T>& buf, uint32_t ch, size_t per_pixel) { buf.assign((channels & ch) ? npix * per_pixel : 0, T(0)); };
+    sized(out.rgb, channel_rgb, 3);
+    sized(out.depth, channel_depth, 1);
+    sized(out.normal, channel_normal, 3);
+    sized(out.feature, channel_feature, size_t(k));
+    sized(out.confidence, channel_confidence, 1);
+    out.transmittance.assign(npix, T(1));
+
+    bin_voxels(grid, cam, s.near_plane, out.binned);
+
+    // Colour per visible voxel, viewed from the camera centre.
+    if (channels & channel_rgb) {
+        out.voxel_rgb.assign(n * 3, T(0));
+        out.voxel_rgb_active.assign(n * 3, 0);
+        parallel_for(n, [&](size_t v, int) {
+            if (out.binned.pixel_rect[v * 4] < 0) return;
+            const Vec3<T> dir = normalized(Vec3<T>(grid.voxel_center(v) - cam.position));
+            bool active[3];
+            sh_to_rgb(s.sh_degree, dir, params.sh + v * kShCoeffStride, &out.voxel_rgb[v * 3], active);
+            for (int c = 0; c < 3; ++c) out.voxel_rgb_active[v * 3 + c] = active[c];
+        }, 4096);
+    }
+
+    const int tiles_x = (W + kTileSize - 1) / kTileSize, tiles_y = (H + kTileSize - 1) / kTileSize;
+    const int threads = num_threads();
+    std::vector<std::vector<float>> max_w(s.track_max_weight ? size_t(threads) : 0);
+    parallel_for(size_t(tiles_x) * tiles_y, [&](size_t tile, int thread) {
+        std::vector<float>* mw = nullptr;
+        if (s.track_max_weight) {
+            mw = &max_w[size_t(thread)];
+            if (mw->empty()) mw->assign(n, 0.0f);
+        }
+        const int tx = int(tile % tiles_x), ty = int(tile / tiles_x);
+        for (int py = ty * kTileSize; py < std::min(H, (ty + 1) * kTileSize); ++py)
+            for (int px = tx * kTileSize; px < std::min(W, (tx + 1) * kTileSize); ++px) {
+                const size_t pix = size_t(py) * W + px;
+                const PixelRay<T> ray = make_ray<T>(cam, px, py, s.near_plane);
+                T rgb[3] = {0, 0, 0}, depth = 0, conf = 0;
+                Vec3<T> normal{};
+                T* feat = (channels & channel_feature) ? &out.feature[pix * k] : nullptr;
+                const T trans = walk_pixel(grid, params.density, out.binned, tile, px, py, ray, s, [&](const Hit<T>& h) {
+                    const T w = h.trans * h.alpha;
+                    if (channels & channel_rgb)
+                        for (int c = 0; c < 3; ++c) rgb[c] += w * out.voxel_rgb[h.voxel * 3 + c];
+                    if (channels & channel_depth) depth += w * T(0.5) * (h.a + h.b) * ray.z_scale;
+                    if (channels & channel_normal) {
+                        T g[8];
+                        corner_density(grid, params.density, h.voxel, g);
+                        normal = normal + voxel_normal(g) * w;
+                    }
+                    if (feat) {
+                        const T* f = params.feature + size_t(h.voxel) * k;
+                        for (int c = 0; c < k; ++c) feat[c] += w * f[c];
+                    }
+                    if (channels & channel_confidence) conf += w * params.confidence[h.voxel];
+                    if (mw) (*mw)[h.voxel] = std::max((*mw)[h.voxel], float(w));
+                });
+                out.transmittance[pix] = trans;
+                if (channels & channel_rgb)
+                    for (int c = 0; c < 3; ++c)
+                        out.rgb[pix * 3 + c] = rgb[c] + (s.use_background ? trans * T(s.background[c]) : T(0));
+                if (channels & channel_depth) out.depth[pix] = depth;
+                if (channels & channel_normal)
+                    for (int c = 0; c < 3; ++c) out.normal[pix * 3 + c] = normal[c];
+                if (channels & channel_confidence) out.confidence[pix] = conf;
+            }
+    });
+    if (s.track_max_weight) {
+        out.max_weight.assign(n, 0.0f);
+        for (const auto& mw : max_w)
+            for (size_t v = 0; v < mw.size(); ++v) out.max_weight[v] = std::max(out.max_weight[v], mw[v]);
+    }
+}
+
+template <class T>
+void render_backward(const Grid& grid, const SceneParams<T>& params, const Camera& cam, const RenderSettings& s,
+                     const RenderResult<T>& fwd, const OutputGradients<T>& dL, ParamGradients<T>& grads) {
+    const uint32_t ch = fwd.channels;
+    const int W = fwd.width, H = fwd.height, k = fwd.feature_dim;
+    if (W != cam.width || H != cam.height) throw Error(Status::invalid_argument, "render_backward: camera differs from the forward pass");
+    const size_t n = grid.num_voxels();
+    const bool g_rgb = (ch & channel_rgb) && dL.rgb, g_depth = (ch & channel_depth) && dL.depth,
+               g_normal = (ch & channel_normal) && dL.normal, g_feat = (ch & channel_feature) && dL.feature,
+               g_conf = (ch & channel_confidence) && dL.confidence, g_trans = dL.transmittance != nullptr;
+
+    // Per-thread accumulators, one fixed tile subset per thread (deterministic sums).
+    struct Accumulator {
+        std::vector<T> corner, rgb, normal, feature, confidence;
+        std::vector<double> priority;
+    };
+    const int threads = std::max(1, num_threads());
+    std::vector<Accumulator> acc(static_cast<size_t>(threads));
+    const int tiles_x = (W + kTileSize - 1) / kTileSize, tiles_y = (H + kTileSize - 1) / kTileSize;
+    const T scale = T(s.density_scale);
+
+    parallel_for_static(size_t(tiles_x) * tiles_y, threads, [&](size_t tile, int thread) {
+        Accumulator& a = acc[size_t(thread)];
+        if (a.corner.empty()) {
+            a.corner.assign(n * 8, T(0));
+            if (g_rgb) a.rgb.assign(n * 3, T(0));
+            if (g_normal) a.normal.assign(n * 3, T(0));
+            if (g_feat) a.feature.assign(n * size_t(k), T(0));
+            if (g_conf) a.confidence.assign(n, T(0));
+            if (grads.priority) a.priority.assign(n, 0.0);
+        }
+        std::vector<Hit<T>> hits;
+        std::vector<T> R_feat(size_t(std::max(k, 0)));
+        const int tx = int(tile % tiles_x), ty = int(tile / tiles_x);
+        for (int py = ty * kTileSize; py < std::min(H, (ty + 1) * kTileSize); ++py)
+            for (int px = tx * kTileSize; px < std::min(W, (tx + 1) * kTileSize); ++px) {
+                const size_t pix = size_t(py) * W + px;
+                const PixelRay<T> ray = make_ray<T>(cam, px, py, s.near_plane);
+                hits.clear();
+                walk_pixel(grid, params.density, fwd.binned, tile, px, py, ray, s, [&](const Hit<T>& h) { hits.push_back(h); });
+                // Suffix terms R_ch = what lies behind the current voxel, in the voxel's local
+                // transmittance: R <- alpha v + (1 - alpha) R walking backwards. Q is the same
+                // for transmittance (v = 0, background 1).
+                T R_rgb[3] = {0, 0, 0};
+                if (s.use_background)
+                    for (int c = 0; c < 3; ++c) R_rgb[c] = T(s.background[c]);
+                T R_depth = 0, R_conf = 0, Q = 1;
+                Vec3<T> R_normal{};
+                std::fill(R_feat.begin(), R_feat.end(), T(0));
+                const T* gr = g_rgb ? &dL.rgb[pix * 3] : nullptr;
+                const T* gn = g_normal ? &dL.normal[pix * 3] : nullptr;
+                const T* gf = g_feat ? &dL.feature[pix * k] : nullptr;
+                const T gd = g_depth ? dL.depth[pix] : T(0), gc = g_conf ? dL.confidence[pix] : T(0),
+                        gt = g_trans ? dL.transmittance[pix] : T(0);
+                for (size_t i = hits.size(); i-- > 0;) {
+                    const Hit<T>& h = hits[i];
+                    const uint32_t v = h.voxel;
+                    const T w = h.trans * h.alpha;
+                    T g[8];
+                    corner_density(grid, params.density, v, g);
+                    T dL_dalpha_over_T = -gt * Q;  // dL/dalpha / T_i
+                    if (gr) {
+                        const T* c = &fwd.voxel_rgb[size_t(v) * 3];
+                        for (int j = 0; j < 3; ++j) {
+                            dL_dalpha_over_T += gr[j] * (c[j] - R_rgb[j]);
+                            a.rgb[size_t(v) * 3 + j] += gr[j] * w;
+                            R_rgb[j] = h.alpha * c[j] + (T(1) - h.alpha) * R_rgb[j];
+                        }
+                    }
+                    if (g_depth) {
+                        const T dv = T(0.5) * (h.a + h.b) * ray.z_scale;
+                        dL_dalpha_over_T += gd * (dv - R_depth);
+                        R_depth = h.alpha * dv + (T(1) - h.alpha) * R_depth;
+                    }
+                    if (gn) {
+                        const Vec3<T> nv = voxel_normal(g);
+                        for (int j = 0; j < 3; ++j) {
+                            dL_dalpha_over_T += gn[j] * (nv[j] - R_normal[j]);
+                            a.normal[size_t(v) * 3 + j] += gn[j] * w;
+                            R_normal[j] = h.alpha * nv[j] + (T(1) - h.alpha) * R_normal[j];
+                        }
+                    }
+                    if (gf) {
+                        const T* f = params.feature + size_t(v) * k;
+                        T* af = &a.feature[size_t(v) * k];
+                        for (int j = 0; j < k; ++j) {
+                            dL_dalpha_over_T += gf[j] * (f[j] - R_feat[j]);
+                            af[j] += gf[j] * w;
+                            R_feat[j] = h.alpha * f[j] + (T(1) - h.alpha) * R_feat[j];
+                        }
+                    }
+                    if (g_conf) {
+                        const T cv = params.confidence[v];
+                        dL_dalpha_over_T += gc * (cv - R_conf);
+                        a.confidence[v] += gc * w;
+                        R_conf = h.alpha * cv + (T(1) - h.alpha) * R_conf;
+                    }
+                    Q = (T(1) - h.alpha) * Q;
+                    const T dL_dalpha = h.trans * dL_dalpha_over_T;
+                    if (grads.priority) a.priority[v] += std::abs(double(dL_dalpha * h.alpha));
+                    // alpha = 1 - exp(-I) unless clamped at max_alpha.
+                    if (T(1) - std::exp(-h.optical) >= T(s.max_alpha)) continue;
+                    const T dL_dI = dL_dalpha * std::exp(-h.optical);
+                    T dI_dg[8];
+                    voxel_optical_depth(ray.origin, ray.dir, h.a, h.b, Vec3<T>(grid.voxel_min(v)), T(grid.voxel_size(v)), g,
+                                        s.samples_per_voxel, scale, dI_dg);
+                    for (int c = 0; c < 8; ++c) a.corner[size_t(v) * 8 + c] += dL_dI * dI_dg[c];
+                }
+            }
+    });
+
+    // Reduce in thread order, then chain per-voxel gradients to the parameters.
+    std::vector<T> corner(n * 8, T(0)), drgb(g_rgb ? n * 3 : 0, T(0)), dnormal(g_normal ? n * 3 : 0, T(0));
+    for (const Accumulator& a : acc) {
+        if (a.corner.empty()) continue;
+        for (size_t i = 0; i < corner.size(); ++i) corner[i] += a.corner[i];
+        for (size_t i = 0; i < drgb.size(); ++i) drgb[i] += a.rgb[i];
+        for (size_t i = 0; i < dnormal.size(); ++i) dnormal[i] += a.normal[i];
+        if (g_feat && grads.feature)
+            for (size_t i = 0; i < a.feature.size(); ++i) grads.feature[i] += a.feature[i];
+        if (g_conf && grads.confidence)
+            for (size_t i = 0; i < a.confidence.size(); ++i) grads.confidence[i] += a.confidence[i];
+        if (grads.priority)
+            for (size_t i = 0; i < a.priority.size(); ++i) grads.priority[i] += a.priority[i];
+    }
+    if (g_normal) {
+        for (size_t v = 0; v < n; ++v) {
+            const Vec3<T> dn{dnormal[v * 3], dnormal[v * 3 + 1], dnormal[v * 3 + 2]};
+            if (dn.x == T(0) && dn.y == T(0) && dn.z == T(0)) continue;
+            T g[8];
+            corner_density(grid, params.density, v, g);
+            voxel_normal_backward(g, dn, &corner[v * 8]);
+        }
+    }
+    if (g_rgb && grads.sh) {
+        parallel_for(n, [&](size_t v, int) {
+            if (fwd.binned.pixel_rect[v * 4] < 0) return;
+            const Vec3<T> dir = normalized(Vec3<T>(grid.voxel_center(v) - cam.position));
+            bool active[3];
+            for (int c = 0; c < 3; ++c) active[c] = fwd.voxel_rgb_active[v * 3 + c] != 0;
+            sh_to_rgb_backward(s.sh_degree, dir, &drgb[v * 3], active, grads.sh + v * kShCoeffStride);
+        }, 4096);
+    }
+    if (grads.density)
+        for (size_t e = 0; e < corner.size(); ++e) grads.density[grid.corners[e]] += corner[e];
+}
+
+template void render_forward<float>(const Grid&, const SceneParams<float>&, const Camera&, const RenderSettings&, uint32_t, RenderResult<float>&);
+template void render_forward<double>(const Grid&, const SceneParams<double>&, const Camera&, const RenderSettings&, uint32_t, RenderResult<double>&);
+template void render_backward<float>(const Grid&, const SceneParams<float>&, const Camera&, const RenderSettings&, const RenderResult<float>&, const OutputGradients<float>&, ParamGradients<float>&);
+template void render_backward<double>(const Grid&, const SceneParams<double>&, const Camera&, const RenderSettings&, const RenderResult<double>&, const OutputGradients<double>&, ParamGradients<double>&);
+
+}  // namespace langsvr::raster

@@ -1,0 +1,179 @@
+// SPDX-License-Identifier: Apache-2.0
+// Finite-difference checks of the CPU rasterizer's backward pass, in double precision, for every
+// parameter group (corner densities, SH, feature, confidence) through every output channel.
+#include <algorithm>
+#include <cmath>
+#include <functional>
+#include <random>
+
+#include "langsvr/render/rasterizer.h"
+#include "random_scene.h"
+#include "test_support.h"
+
+using namespace langsvr;
+using namespace langsvr::raster;
+
+namespace {
+
+constexpr uint32_t kAllChannels = channel_rgb | channel_depth | channel_normal | channel_feature | channel_confidence;
+
+/// Random output weights: loss = sum over outputs of weight * value.
+struct LinearLoss {
+    std::vector<double> rgb, depth, normal, feature, confidence, transmittance;
+    LinearLoss(std::mt19937_64& rng, size_t npix, int k) {
+        std::uniform_real_distribution<double> u(-1, 1);
+        auto fill = [&](std::vector<double>& v, size_t n) {
+            v.resize(n);
+            for (auto& x : v) x = u(rng);
+        };
+        fill(rgb, npix * 3);
+        fill(depth, npix);
+        fill(normal, npix * 3);
+        fill(feature, npix * size_t(k));
+        fill(confidence, npix);
+        fill(transmittance, npix);
+    }
+    double value(const RenderResult<double>& r) const {
+        double s = 0;
+        auto acc = [&](const std::vector<double>& w, const std::vector<double>& x) {
+            for (size_t i = 0; i < x.size(); ++i) s += w[i] * x[i];
+        };
+        acc(rgb, r.rgb);
+        acc(depth, r.depth);
+        acc(normal, r.normal);
+        acc(feature, r.feature);
+        acc(confidence, r.confidence);
+        acc(transmittance, r.transmittance);
+        return s;
+    }
+    OutputGradients<double> gradients() const {
+        return {rgb.data(), depth.data(), normal.data(), feature.data(), confidence.data(), transmittance.data()};
+    }
+};
+
+RenderSettings test_settings() {
+    RenderSettings s;
+    s.density_scale = 1.5;  // moderate opacity for a unit cube
+    s.min_alpha = 0;        // no skip threshold: the loss is smooth in every parameter
+    s.early_stop_transmittance = 0;
+    s.use_background = true;
+    s.background = {0.3f, 0.6f, 0.9f};
+    return s;
+}
+
+/// Compares analytic and central-difference gradients for `count` random entries of `param`.
+void check_group(const char* name, std::vector<double>& param, const std::vector<double>& analytic, std::mt19937_64& rng,
+                 const std::function<double()>& loss, int count) {
+    REQUIRE(param.size() == analytic.size());
+    if (param.empty()) return;
+    double max_abs = 0;
+    for (double g : analytic) max_abs = std::max(max_abs, std::abs(g));
+    REQUIRE_MESSAGE(max_abs > 0, name << ": gradient is identically zero");
+    std::uniform_int_distribution<size_t> pick(0, param.size() - 1);
+    int checked = 0, nonzero = 0;
+    for (int n = 0; n < count * 4 && checked < count; ++n) {
+        const size_t i = pick(rng);
+        // Prefer entries that matter; still check some zero ones (they must stay zero).
+        if (analytic[i] == 0 && n % 4 != 0) continue;
+        const double h = 1e-5, saved = param[i];
+        param[i] = saved + h;
+        const double lp = loss();
+        param[i] = saved - h;
+        const double lm = loss();
+        param[i] = saved;
+        const double fd = (lp - lm) / (2 * h);
+        const double scale = std::max({std::abs(fd), std::abs(analytic[i]), 1e-6 * max_abs});
+        INFO(name << "[" << i << "] analytic " << analytic[i] << " fd " << fd);
+        CHECK(std::abs(fd - analytic[i]) / scale <= 1e-3);
+        ++checked;
+        nonzero += analytic[i] != 0;
+    }
+    CHECK(checked == count);
+    CHECK(nonzero > 0);
+}
+
+}  // namespace
+
+TEST_CASE("rasterizer backward matches finite differences for every parameter group and channel") {
+    for (uint64_t seed : {11ull, 12ull, 13ull}) {
+        CAPTURE(seed);
+        std::mt19937_64 rng(seed);
+        const Grid grid = test::random_grid(rng, 2);
+        const int k = 4;
+        test::RandomParams p = test::random_params(rng, grid, k);
+        const Camera cam = test::random_camera(rng, 22, 18);
+        RenderSettings s = test_settings();
+        s.samples_per_voxel = int(seed % 3) + 1;
+        const LinearLoss loss(rng, size_t(cam.width) * cam.height, k);
+
+        RenderResult<double> fwd;
+        render_forward(grid, p.view(), cam, s, kAllChannels, fwd);
+        std::vector<double> g_density(p.density.size(), 0), g_sh(p.sh.size(), 0), g_feat(p.feature.size(), 0),
+            g_conf(p.confidence.size(), 0);
+        ParamGradients<double> grads{g_density.data(), g_sh.data(), g_feat.data(), g_conf.data(), nullptr};
+        render_backward(grid, p.view(), cam, s, fwd, loss.gradients(), grads);
+
+        auto evaluate = [&] {
+            RenderResult<double> r;
+            render_forward(grid, p.view(), cam, s, kAllChannels, r);
+            return loss.value(r);
+        };
+        check_group("density", p.density, g_density, rng, evaluate, 40);
+        check_group("sh", p.sh, g_sh, rng, evaluate, 30);
+        check_group("feature", p.feature, g_feat, rng, evaluate, 20);
+        check_group("confidence", p.confidence, g_conf, rng, evaluate, 20);
+    }
+}
+
+TEST_CASE("rasterizer gradients of a single channel: depth alone, normal alone, transmittance alone") {
+    std::mt19937_64 rng(99);
+    const Grid grid = test::random_grid(rng, 2);
+    test::RandomParams p = test::random_params(rng, grid, 0);
+    const Camera cam = test::random_camera(rng, 20, 20);
+    const RenderSettings s = test_settings();
+    for (uint32_t channel : {uint32_t(channel_depth), uint32_t(channel_normal), 0u}) {
+        CAPTURE(channel);
+        LinearLoss loss(rng, 400, 0);
+        if (channel != 0) std::fill(loss.transmittance.begin(), loss.transmittance.end(), 0.0);
+        RenderResult<double> fwd;
+        render_forward(grid, p.view(), cam, s, channel, fwd);
+        std::vector<double> g_density(p.density.size(), 0);
+        ParamGradients<double> grads{g_density.data(), nullptr, nullptr, nullptr, nullptr};
+        render_backward(grid, p.view(), cam, s, fwd, loss.gradients(), grads);
+        auto evaluate = [&] {
+            RenderResult<double> r;
+            render_forward(grid, p.view(), cam, s, channel, r);
+            return loss.value(r);
+        };
+        check_group("density", p.density, g_density, rng, evaluate, 30);
+    }
+}
+
+TEST_CASE("float and double rasterization agree, and backward is deterministic") {
+    std::mt19937_64 rng(5);
+    const Grid grid = test::random_grid(rng, 3);
+    test::RandomParams p = test::random_params(rng, grid, 3);
+    const Camera cam = test::random_camera(rng, 40, 32);
+    RenderSettings s;
+    s.density_scale = 3;
+    RenderResult<double> rd;
+    render_forward(grid, p.view(), cam, s, kAllChannels, rd);
+    std::vector<float> fd(p.density.begin(), p.density.end()), fs(p.sh.begin(), p.sh.end()),
+        ff(p.feature.begin(), p.feature.end()), fc(p.confidence.begin(), p.confidence.end());
+    SceneParams<float> pf{fd.data(), fs.data(), ff.data(), 3, fc.data()};
+    RenderResult<float> rf;
+    render_forward(grid, pf, cam, s, kAllChannels, rf);
+    double max_err = 0;
+    for (size_t i = 0; i < rd.rgb.size(); ++i) max_err = std::max(max_err, std::abs(rd.rgb[i] - rf.rgb[i]));
+    for (size_t i = 0; i < rd.depth.size(); ++i) max_err = std::max(max_err, std::abs(rd.depth[i] - rf.depth[i]) / 3.0);
+    CHECK(max_err < 1e-4);
+
+    std::vector<float> dl(rf.rgb.size(), 1.0f);
+    OutputGradients<float> og;
+    og.rgb = dl.data();
+    std::vector<float> g1(fd.size(), 0), g2(fd.size(), 0);
+    ParamGradients<float> a{g1.data(), nullptr, nullptr, nullptr, nullptr}, b{g2.data(), nullptr, nullptr, nullptr, nullptr};
+    render_backward(grid, pf, cam, s, rf, og, a);
+    render_backward(grid, pf, cam, s, rf, og, b);
+    CHECK(g1 == g2);
+}
