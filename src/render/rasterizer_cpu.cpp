@@ -133,46 +133,75 @@ void bin_voxels(const Grid& grid, const Camera& cam, double near_plane, BinnedVo
     });
 }
 
-/// One voxel a pixel's ray passes through with non-negligible alpha.
 template <class T>
-struct Hit {
-    uint32_t voxel;
-    T a, b;        ///< ray segment inside the voxel
-    T optical;     ///< I
-    T alpha;
-    T trans;       ///< transmittance before this voxel
+using Hit = RayHit<T>;
+
+/// The pixels of one tile with their rays, and the running transmittance of each.
+template <class T>
+struct TilePixels {
+    int x0 = 0, y0 = 0, width = 0, height = 0;
+    std::vector<PixelRay<T>> rays;
+    std::vector<T> trans;
+    std::vector<uint8_t> done;
+
+    void setup(const Camera& cam, int tile_x, int tile_y, double near_plane) {
+        x0 = tile_x * kTileSize;
+        y0 = tile_y * kTileSize;
+        width = std::min(kTileSize, cam.width - x0);
+        height = std::min(kTileSize, cam.height - y0);
+        rays.resize(size_t(width) * height);
+        for (int y = 0; y < height; ++y)
+            for (int x = 0; x < width; ++x) rays[size_t(y) * width + x] = make_ray<T>(cam, x0 + x, y0 + y, near_plane);
+        trans.assign(rays.size(), T(1));
+        done.assign(rays.size(), 0);
+    }
 };
 
-/// Walks one pixel's tile list front to back and calls on_hit(hit) for every contributing
-/// voxel, stopping at early termination. Returns the final transmittance. Forward and backward
-/// both use this walk, so they see exactly the same hits.
+/// Walks one tile's list front to back and calls on_hit(local_pixel, hit) for every voxel that
+/// contributes to a pixel, in each pixel's front-to-back order, honouring early termination.
+/// The walk is entry-major (each voxel visits the pixels of its rectangle inside the tile), which
+/// on the CPU costs the covered pixels rather than the whole tile per entry; per pixel the hits
+/// and their order are those of a per-pixel walk. Forward and backward both use it, so they see
+/// exactly the same hits.
 template <class T, class OnHit>
-T walk_pixel(const Grid& grid, const T* density, const BinnedVoxels& binned, size_t tile, int px, int py,
-             const PixelRay<T>& ray, const RenderSettings& s, OnHit&& on_hit) {
-    T trans = T(1);
+void walk_tile(const Grid& grid, const T* density, const BinnedVoxels& binned, size_t tile, TilePixels<T>& tp,
+               const RenderSettings& s, OnHit&& on_hit) {
     const T scale = T(s.density_scale);
-    for (uint32_t i = binned.tile_offsets[tile]; i < binned.tile_offsets[tile + 1]; ++i) {
+    const T early_stop = T(s.early_stop_transmittance);
+    size_t active = tp.rays.size();
+    for (uint32_t i = binned.tile_offsets[tile]; i < binned.tile_offsets[tile + 1] && active > 0; ++i) {
         const uint32_t e = binned.entries[i];
-        if ((e >> 29) != ray.octant) continue;
+        const unsigned q = e >> 29;
         const uint32_t v = e & 0x1fffffffu;
         const int32_t* r = &binned.pixel_rect[size_t(v) * 4];
-        if (px < r[0] || px > r[2] || py < r[1] || py > r[3]) continue;
+        const int xa = std::max(r[0], tp.x0) - tp.x0, xb = std::min(r[2], tp.x0 + tp.width - 1) - tp.x0;
+        const int ya = std::max(r[1], tp.y0) - tp.y0, yb = std::min(r[3], tp.y0 + tp.height - 1) - tp.y0;
+        if (xa > xb || ya > yb) continue;
         const Vec3<T> lo(grid.voxel_min(v));
         const T size = T(grid.voxel_size(v));
-        T a, b;
-        if (!ray_box(ray.origin, ray.inv_dir, lo, lo + Vec3<T>{size, size, size}, a, b)) continue;
-        a = std::max(a, ray.t_min);
-        if (!(b > a)) continue;
+        const Vec3<T> hi = lo + Vec3<T>{size, size, size};
         T g[8];
         corner_density(grid, density, v, g);
-        const T optical = voxel_optical_depth(ray.origin, ray.dir, a, b, lo, size, g, s.samples_per_voxel, scale, (T*)nullptr);
-        const T alpha = std::min(T(s.max_alpha), T(1) - std::exp(-optical));
-        if (alpha < T(s.min_alpha)) continue;
-        on_hit(Hit<T>{v, a, b, optical, alpha, trans});
-        trans *= T(1) - alpha;
-        if (trans < T(s.early_stop_transmittance)) break;
+        for (int y = ya; y <= yb; ++y)
+            for (int x = xa; x <= xb; ++x) {
+                const size_t local = size_t(y) * tp.width + x;
+                const PixelRay<T>& ray = tp.rays[local];
+                if (tp.done[local] || ray.octant != q) continue;
+                T a, b;
+                if (!ray_box(ray.origin, ray.inv_dir, lo, hi, a, b)) continue;
+                a = std::max(a, ray.t_min);
+                if (!(b > a)) continue;
+                const T optical = voxel_optical_depth(ray.origin, ray.dir, a, b, lo, size, g, s.samples_per_voxel, scale, (T*)nullptr);
+                const T alpha = std::min(T(s.max_alpha), T(1) - std::exp(-optical));
+                if (alpha < T(s.min_alpha)) continue;
+                on_hit(local, Hit<T>{v, a, b, optical, alpha, tp.trans[local]});
+                tp.trans[local] *= T(1) - alpha;
+                if (tp.trans[local] < early_stop) {
+                    tp.done[local] = 1;
+                    --active;
+                }
+            }
     }
-    return trans;
 }
 
 }  // namespace
@@ -213,45 +242,61 @@ void render_forward(const Grid& grid, const SceneParams<T>& params, const Camera
     const int tiles_x = (W + kTileSize - 1) / kTileSize, tiles_y = (H + kTileSize - 1) / kTileSize;
     const int threads = num_threads();
     std::vector<std::vector<float>> max_w(s.track_max_weight ? size_t(threads) : 0);
+    out.tile_hits.assign(out.keep_hits ? size_t(tiles_x) * tiles_y : 0, TileHits<T>{});
     parallel_for(size_t(tiles_x) * tiles_y, [&](size_t tile, int thread) {
         std::vector<float>* mw = nullptr;
         if (s.track_max_weight) {
             mw = &max_w[size_t(thread)];
             if (mw->empty()) mw->assign(n, 0.0f);
         }
-        const int tx = int(tile % tiles_x), ty = int(tile / tiles_x);
-        for (int py = ty * kTileSize; py < std::min(H, (ty + 1) * kTileSize); ++py)
-            for (int px = tx * kTileSize; px < std::min(W, (tx + 1) * kTileSize); ++px) {
-                const size_t pix = size_t(py) * W + px;
-                const PixelRay<T> ray = make_ray<T>(cam, px, py, s.near_plane);
-                T rgb[3] = {0, 0, 0}, depth = 0, conf = 0;
-                Vec3<T> normal{};
-                T* feat = (channels & channel_feature) ? &out.feature[pix * k] : nullptr;
-                const T trans = walk_pixel(grid, params.density, out.binned, tile, px, py, ray, s, [&](const Hit<T>& h) {
-                    const T w = h.trans * h.alpha;
-                    if (channels & channel_rgb)
-                        for (int c = 0; c < 3; ++c) rgb[c] += w * out.voxel_rgb[h.voxel * 3 + c];
-                    if (channels & channel_depth) depth += w * T(0.5) * (h.a + h.b) * ray.z_scale;
-                    if (channels & channel_normal) {
-                        T g[8];
-                        corner_density(grid, params.density, h.voxel, g);
-                        normal = normal + voxel_normal(g) * w;
-                    }
-                    if (feat) {
-                        const T* f = params.feature + size_t(h.voxel) * k;
-                        for (int c = 0; c < k; ++c) feat[c] += w * f[c];
-                    }
-                    if (channels & channel_confidence) conf += w * params.confidence[h.voxel];
-                    if (mw) (*mw)[h.voxel] = std::max((*mw)[h.voxel], float(w));
-                });
+        TilePixels<T> tp;
+        tp.setup(cam, int(tile % tiles_x), int(tile / tiles_x), s.near_plane);
+        const size_t np = tp.rays.size();
+        // Per-pixel accumulators of the tile; written to the outputs at the end.
+        std::vector<std::vector<Hit<T>>> kept(out.keep_hits ? np : 0);
+        std::vector<T> rgb((channels & channel_rgb) ? np * 3 : 0, T(0)), depth(np, T(0)), conf(np, T(0)),
+            normal((channels & channel_normal) ? np * 3 : 0, T(0)), feat((channels & channel_feature) ? np * k : 0, T(0));
+        walk_tile(grid, params.density, out.binned, tile, tp, s, [&](size_t local, const Hit<T>& h) {
+            const T w = h.trans * h.alpha;
+            if (channels & channel_rgb)
+                for (int c = 0; c < 3; ++c) rgb[local * 3 + c] += w * out.voxel_rgb[h.voxel * 3 + c];
+            if (channels & channel_depth) depth[local] += w * T(0.5) * (h.a + h.b) * tp.rays[local].z_scale;
+            if (channels & channel_normal) {
+                T g[8];
+                corner_density(grid, params.density, h.voxel, g);
+                const Vec3<T> n = voxel_normal(g);
+                for (int c = 0; c < 3; ++c) normal[local * 3 + c] += w * n[c];
+            }
+            if (channels & channel_feature) {
+                const T* f = params.feature + size_t(h.voxel) * k;
+                for (int c = 0; c < k; ++c) feat[local * k + c] += w * f[c];
+            }
+            if (channels & channel_confidence) conf[local] += w * params.confidence[h.voxel];
+            if (mw) (*mw)[h.voxel] = std::max((*mw)[h.voxel], float(w));
+            if (out.keep_hits) kept[local].push_back(h);
+        });
+        if (out.keep_hits) {
+            TileHits<T>& th = out.tile_hits[tile];
+            th.offsets.assign(np + 1, 0);
+            for (size_t l = 0; l < np; ++l) th.offsets[l + 1] = th.offsets[l] + uint32_t(kept[l].size());
+            th.hits.clear();
+            th.hits.reserve(th.offsets[np]);
+            for (const auto& list : kept) th.hits.insert(th.hits.end(), list.begin(), list.end());
+        }
+        for (int y = 0; y < tp.height; ++y)
+            for (int x = 0; x < tp.width; ++x) {
+                const size_t local = size_t(y) * tp.width + x, pix = size_t(tp.y0 + y) * W + (tp.x0 + x);
+                const T trans = tp.trans[local];
                 out.transmittance[pix] = trans;
                 if (channels & channel_rgb)
                     for (int c = 0; c < 3; ++c)
-                        out.rgb[pix * 3 + c] = rgb[c] + (s.use_background ? trans * T(s.background[c]) : T(0));
-                if (channels & channel_depth) out.depth[pix] = depth;
+                        out.rgb[pix * 3 + c] = rgb[local * 3 + c] + (s.use_background ? trans * T(s.background[c]) : T(0));
+                if (channels & channel_depth) out.depth[pix] = depth[local];
                 if (channels & channel_normal)
-                    for (int c = 0; c < 3; ++c) out.normal[pix * 3 + c] = normal[c];
-                if (channels & channel_confidence) out.confidence[pix] = conf;
+                    for (int c = 0; c < 3; ++c) out.normal[pix * 3 + c] = normal[local * 3 + c];
+                if (channels & channel_feature)
+                    for (int c = 0; c < k; ++c) out.feature[pix * k + c] = feat[local * k + c];
+                if (channels & channel_confidence) out.confidence[pix] = conf[local];
             }
     });
     if (s.track_max_weight) {
@@ -292,15 +337,28 @@ void render_backward(const Grid& grid, const SceneParams<T>& params, const Camer
             if (g_conf) a.confidence.assign(n, T(0));
             if (grads.priority) a.priority.assign(n, 0.0);
         }
-        std::vector<Hit<T>> hits;
+        // Collect every pixel's hits in front-to-back order, then walk each list in reverse.
+        TilePixels<T> tp;
+        tp.setup(cam, int(tile % tiles_x), int(tile / tiles_x), s.near_plane);
+        TileHits<T> walked;
+        const TileHits<T>* th = fwd.tile_hits.empty() ? nullptr : &fwd.tile_hits[tile];
+        if (!th) {
+            std::vector<std::vector<Hit<T>>> lists(tp.rays.size());
+            walk_tile(grid, params.density, fwd.binned, tile, tp, s,
+                      [&](size_t local, const Hit<T>& h) { lists[local].push_back(h); });
+            walked.offsets.assign(lists.size() + 1, 0);
+            for (size_t l = 0; l < lists.size(); ++l) {
+                walked.offsets[l + 1] = walked.offsets[l] + uint32_t(lists[l].size());
+                walked.hits.insert(walked.hits.end(), lists[l].begin(), lists[l].end());
+            }
+            th = &walked;
+        }
         std::vector<T> R_feat(size_t(std::max(k, 0)));
-        const int tx = int(tile % tiles_x), ty = int(tile / tiles_x);
-        for (int py = ty * kTileSize; py < std::min(H, (ty + 1) * kTileSize); ++py)
-            for (int px = tx * kTileSize; px < std::min(W, (tx + 1) * kTileSize); ++px) {
-                const size_t pix = size_t(py) * W + px;
-                const PixelRay<T> ray = make_ray<T>(cam, px, py, s.near_plane);
-                hits.clear();
-                walk_pixel(grid, params.density, fwd.binned, tile, px, py, ray, s, [&](const Hit<T>& h) { hits.push_back(h); });
+        for (size_t local = 0; local < tp.rays.size(); ++local) {
+                const Hit<T>* hits = th->hits.data() + th->offsets[local];
+                const size_t num_hits = th->offsets[local + 1] - th->offsets[local];
+                const PixelRay<T>& ray = tp.rays[local];
+                const size_t pix = size_t(tp.y0 + int(local) / tp.width) * W + size_t(tp.x0 + int(local) % tp.width);
                 // Suffix terms R_ch = what lies behind the current voxel, in the voxel's local
                 // transmittance: R <- alpha v + (1 - alpha) R walking backwards. Q is the same
                 // for transmittance (v = 0, background 1).
@@ -315,7 +373,7 @@ void render_backward(const Grid& grid, const SceneParams<T>& params, const Camer
                 const T* gf = g_feat ? &dL.feature[pix * k] : nullptr;
                 const T gd = g_depth ? dL.depth[pix] : T(0), gc = g_conf ? dL.confidence[pix] : T(0),
                         gt = g_trans ? dL.transmittance[pix] : T(0);
-                for (size_t i = hits.size(); i-- > 0;) {
+                for (size_t i = num_hits; i-- > 0;) {
                     const Hit<T>& h = hits[i];
                     const uint32_t v = h.voxel;
                     const T w = h.trans * h.alpha;

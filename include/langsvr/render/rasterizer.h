@@ -73,8 +73,28 @@ struct BinnedVoxels {
     std::vector<int32_t> pixel_rect;     ///< [N, 4] x0, y0, x1, y1 inclusive pixel bounds
 };
 
+/// One voxel a pixel's ray passes through with non-negligible alpha.
+template <class T>
+struct RayHit {
+    uint32_t voxel;
+    T a, b;     ///< ray segment inside the voxel (ray distance)
+    T optical;  ///< optical depth I of the segment
+    T alpha;    ///< 1 - exp(-I), clamped
+    T trans;    ///< transmittance in front of this voxel
+};
+
+/// The hits of one tile's pixels, pixel-major: pixel p's hits are hits[offsets[p], offsets[p+1]).
+template <class T>
+struct TileHits {
+    std::vector<uint32_t> offsets;
+    std::vector<RayHit<T>> hits;
+};
+
 template <class T>
 struct RenderResult {
+    /// Set before render_forward to keep every pixel's hits, so render_backward need not
+    /// re-walk the tiles (faster training at the cost of memory, ~24 B per hit).
+    bool keep_hits = false;
     int width = 0, height = 0, feature_dim = 0;
     uint32_t channels = 0;
     std::vector<T> rgb;            ///< [H, W, 3]
@@ -88,6 +108,7 @@ struct RenderResult {
     BinnedVoxels binned;
     std::vector<T> voxel_rgb;           ///< [N, 3] colour per voxel for this camera
     std::vector<uint8_t> voxel_rgb_active;  ///< [N, 3] 1 where the colour clamp let it through
+    std::vector<TileHits<T>> tile_hits;     ///< [tiles] if keep_hits
 };
 
 /// dL/d(output) for each output; null pointers mean zero.

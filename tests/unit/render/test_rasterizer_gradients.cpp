@@ -177,3 +177,23 @@ TEST_CASE("float and double rasterization agree, and backward is deterministic")
     render_backward(grid, pf, cam, s, rf, og, b);
     CHECK(g1 == g2);
 }
+
+TEST_CASE("backward from hits kept by the forward pass equals backward that re-walks the tiles") {
+    std::mt19937_64 rng(31);
+    const Grid grid = test::random_grid(rng, 3);
+    test::RandomParams p = test::random_params(rng, grid, 2);
+    const Camera cam = test::random_camera(rng, 37, 29);
+    const RenderSettings s = test_settings();
+    const LinearLoss loss(rng, size_t(cam.width) * cam.height, 2);
+    RenderResult<double> plain, kept;
+    kept.keep_hits = true;
+    render_forward(grid, p.view(), cam, s, kAllChannels, plain);
+    render_forward(grid, p.view(), cam, s, kAllChannels, kept);
+    CHECK(plain.rgb == kept.rgb);
+    std::vector<double> a(p.density.size(), 0), b(p.density.size(), 0), sa(p.sh.size(), 0), sb(p.sh.size(), 0);
+    ParamGradients<double> ga{a.data(), sa.data(), nullptr, nullptr, nullptr}, gb{b.data(), sb.data(), nullptr, nullptr, nullptr};
+    render_backward(grid, p.view(), cam, s, plain, loss.gradients(), ga);
+    render_backward(grid, p.view(), cam, s, kept, loss.gradients(), gb);
+    CHECK(a == b);
+    CHECK(sa == sb);
+}

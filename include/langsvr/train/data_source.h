@@ -1,0 +1,33 @@
+// SPDX-License-Identifier: Apache-2.0
+/// @file data_source.h
+/// @brief One way to name training data everywhere (CLI, bench, C ABI): "synth" or
+/// "synth:<seed>" for the built-in procedural scene, otherwise a dataset path.
+#pragma once
+
+#include <string>
+
+#include "langsvr/dataset.h"
+#include "langsvr/train/trainer.h"
+
+namespace langsvr {
+
+struct DataSourceOptions {
+    DatasetOptions files;     ///< for datasets on disk
+    int synth_views = 24;     ///< for the procedural scene
+    int synth_width = 128;
+    int synth_height = 128;
+};
+
+/// Opens the data named by `spec`; throws Error naming the path and the problem.
+Dataset open_dataset(const std::string& spec, const DataSourceOptions& options = {},
+                     const std::function<void(size_t, size_t)>& progress = {});
+
+/// Training defaults suited to a dataset and a run length:
+///  - bounded scenes with a constant background (NeRF-synthetic): SH from degree 0, transmittance
+///    concentration 0.1, every voxel split at the first adapt step, subdivision down to 0.5 px;
+///  - enclosed scenes without background (the procedural room): T_inside 0.01, SH capped at 1;
+///  - unbounded captures: background shells, T_inside 0.01.
+/// Learning rates grow for runs shorter than 20k iterations (see trainer.h).
+TrainOptions default_train_options(const Dataset& dataset, int iterations);
+
+}  // namespace langsvr

@@ -1,0 +1,136 @@
+// SPDX-License-Identifier: Apache-2.0
+/// @file trainer.h
+/// @brief Training a sparse-voxel scene from posed images (the SVRaster schedule, scalable).
+///
+/// Schedule (defaults are SVRaster's 20k-iteration schedule; every milestone scales with
+/// `iterations / 20000`, so short CPU runs keep the same shape):
+///  - one random training view per iteration, epoch-shuffled, deterministic for the seed;
+///  - loss: MSE + 0.02 (1 - SSIM), plus optional transmittance regularizers;
+///  - Adam (beta 0.1, 0.99; eps 1e-15) on three groups: corner density (lr 0.025), SH DC (0.01)
+///    and higher SH (0.00025); all learning rates x0.1 at 95% of the run;
+///  - every `adapt_every` iterations from then on: prune voxels whose max blending weight over
+///    all training views is below a threshold rising linearly 1e-4 -> 0.05 (until 90%), then
+///    subdivide the top 5% by accumulated |dL/dalpha * alpha| among voxels whose children would
+///    still cover more than `subdivide_min_pixels` pixels in some view (until 75%, at most
+///    `max_voxels`); Adam moments are reset after each change (as SVRaster does);
+///  - SH degree starts at `sh_degree_start` and grows by one every `adapt_every` iterations.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <string>
+
+#include "langsvr/dataset.h"
+#include "langsvr/grid/voxel_scene.h"
+#include "langsvr/optim/adam.h"
+#include "langsvr/render/rasterizer.h"
+
+namespace langsvr {
+
+struct TrainOptions {
+    int iterations = 20000;
+    uint64_t seed = 1;
+    // Initialization
+    int init_level = 6;            ///< inside block of (2^init_level)^3 voxels
+    int background_levels = -1;    ///< -1: 5 for unbounded datasets, 0 for bounded
+    double bounds_scale = 1.0;     ///< scales the dataset's suggested bounds
+    int feature_dim = 0;           ///< language feature channels to allocate (0: RGB-only)
+    // Learning rates (Adam)
+    double lr_density = 0.025;
+    double lr_sh0 = 0.01;
+    double lr_shs = 0.00025;
+    double lr_decay_at = 0.95;     ///< fraction of the run where all rates drop x0.1
+    // Loss weights
+    double lambda_ssim = 0.02;
+    double lambda_t_concentrate = 0;  ///< mean(T^2 (1-T)^2): pushes pixels to fully on/off (objects on a background)
+    double lambda_t_inside = 0;       ///< mean(T^2): no see-through pixels (enclosed or real scenes)
+    // Adaptive structure
+    int adapt_every = 1000;        ///< in the 20k schedule; scaled
+    double prune_until = 0.9;      ///< fraction of the run
+    double subdivide_until = 0.75;
+    double prune_threshold_start = 1e-4, prune_threshold_end = 0.05;
+    double subdivide_fraction = 0.05;
+    double subdivide_min_pixels = 1.0;  ///< children must cover more pixels than this in some view
+    bool subdivide_all_first = false;   ///< split every voxel at the first adapt step (synthetic)
+    size_t max_voxels = 10'000'000;
+    int sh_degree_start = 3;
+    int sh_degree_max = 3;         ///< cap (view-independent scenes need 0 or 1; fewer parameters to overfit)
+    raster::RenderSettings render;  ///< background and sampling; sh_degree is driven by the schedule
+    // Output
+    int log_every = 100;
+    std::string checkpoint_path;   ///< empty: no checkpoints
+    int checkpoint_every = 0;      ///< iterations between checkpoints (0: only at the end)
+};
+
+/// What the progress callback sees.
+struct TrainProgress {
+    int iteration = 0, total = 0;
+    double loss = 0, psnr = 0;     ///< of the current view (PSNR from its MSE)
+    size_t voxels = 0;
+    double elapsed_seconds = 0, eta_seconds = 0;
+    std::string event;             ///< non-empty for structure changes, checkpoints, resume
+};
+/// Return false to cancel (the trainer stops with Error(cancelled) after saving nothing).
+using TrainCallback = std::function<bool(const TrainProgress&)>;
+
+/// Optimizer state and schedule position: everything a killed run needs to resume exactly.
+struct TrainState {
+    int iteration = 0;
+    std::vector<uint32_t> view_order;   ///< current epoch's permutation
+    uint64_t rng_state = 0;
+    optim::AdamState density, sh0, shs;
+    std::vector<double> priority;       ///< [N] accumulated subdivision priority
+    double elapsed_seconds = 0;
+};
+
+class Trainer {
+public:
+    /// Initializes the grid from the dataset's bounds and training cameras. Throws Error on bad
+    /// options or an empty dataset. The dataset must outlive the trainer.
+    Trainer(const Dataset& dataset, const TrainOptions& options);
+
+    /// Runs until `options.iterations`, reporting every log_every iterations and at events.
+    void run(const TrainCallback& callback = {});
+    /// One iteration; returns false when training is complete.
+    bool step(TrainProgress* progress = nullptr);
+
+    const VoxelScene& scene() const { return m_scene; }
+    VoxelScene& scene() { return m_scene; }
+    const TrainState& state() const { return m_state; }
+    const TrainOptions& options() const { return m_options; }
+    raster::RenderSettings render_settings() const;
+
+    /// Writes a checkpoint (scene + TrainState) atomically.
+    void save_checkpoint(const std::string& path) const;
+    /// Restores a checkpoint written by save_checkpoint for the same dataset and options.
+    /// Throws Error(format_error) naming the file if it is corrupt or does not match.
+    void load_checkpoint(const std::string& path);
+
+private:
+    int scaled(double iterations_in_20k) const;
+    void adapt_structure(TrainProgress* progress);
+    uint32_t next_view();
+
+    const Dataset& m_dataset;
+    TrainOptions m_options;
+    VoxelScene m_scene;
+    TrainState m_state;
+    std::vector<Camera> m_train_cameras;
+};
+
+/// Reads only the scene stored in a training checkpoint (for rendering and evaluation).
+VoxelScene read_checkpoint_scene(const std::string& path);
+
+/// Renders an RGB image of a scene (float [0,1], clamped) with the scene's own settings.
+ImageF render_rgb(const VoxelScene& scene, const Camera& camera, const raster::RenderSettings& settings);
+
+/// PSNR/SSIM over the dataset's held-out views.
+struct EvalResult {
+    double psnr = 0, ssim = 0;
+    int views = 0;
+    double seconds_per_view = 0;
+};
+EvalResult evaluate_views(const VoxelScene& scene, const std::vector<View>& views, const raster::RenderSettings& settings);
+
+}  // namespace langsvr

@@ -1,0 +1,64 @@
+// SPDX-License-Identifier: Apache-2.0
+#include "langsvr/train/data_source.h"
+
+#include <fmt/format.h>
+
+#include <cstdlib>
+
+#include "langsvr/io/loading.h"
+#include "langsvr/synth/procedural_scene.h"
+
+namespace langsvr {
+
+Dataset open_dataset(const std::string& spec, const DataSourceOptions& options, const std::function<void(size_t, size_t)>& progress) {
+    if (spec == "synth" || spec.rfind("synth:", 0) == 0) {
+        synth::SynthOptions so;
+        if (spec.size() > 6) {
+            char* end = nullptr;
+            const std::string seed = spec.substr(6);
+            so.seed = std::strtoull(seed.c_str(), &end, 10);
+            if (seed.empty() || *end) throw Error(Status::invalid_argument, fmt::format("{}: the seed must be a whole number", spec));
+        }
+        so.num_views = options.synth_views;
+        so.width = options.synth_width;
+        so.height = options.synth_height;
+        so.test_every = options.files.test_every;
+        Dataset d = synth::make_synth_scene(so).dataset;
+        d.source = spec;
+        return d;
+    }
+    return load_dataset(spec, options.files, progress ? LoadProgress(progress) : LoadProgress{});
+}
+
+TrainOptions default_train_options(const Dataset& dataset, int iterations) {
+    TrainOptions o;
+    o.iterations = iterations;
+    // Short runs keep the schedule's shape but need larger steps to get as far: learning rates
+    // grow with the square root of the shortening (SVRaster's sche_mult grows them linearly,
+    // which is unstable for the 10-20x shorter CPU runs).
+    const double shortening = std::max(1.0, 20000.0 / std::max(1, iterations));
+    const double lr_scale = std::sqrt(shortening);
+    o.lr_density *= lr_scale;
+    o.lr_sh0 *= lr_scale;
+    o.lr_shs *= lr_scale;
+    if (dataset.unbounded) {
+        o.lambda_t_inside = 0.01;
+    } else if (dataset.background >= 0) {
+        // Objects on a constant background (NeRF-synthetic).
+        o.sh_degree_start = 0;
+        o.lambda_t_concentrate = 0.1;
+        o.subdivide_all_first = true;
+        o.subdivide_min_pixels = 0.5;
+    } else {
+        // An enclosed scene (the procedural room): every ray ends on a surface, colours are
+        // view-independent.
+        o.sh_degree_start = 0;
+        o.sh_degree_max = 1;
+        o.lambda_t_inside = 0.01;
+        o.init_level = 5;
+        o.subdivide_all_first = true;
+    }
+    return o;
+}
+
+}  // namespace langsvr

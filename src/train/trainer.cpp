@@ -1,0 +1,279 @@
+// SPDX-License-Identifier: Apache-2.0
+#include "langsvr/train/trainer.h"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <numeric>
+#include <random>
+
+#include "langsvr/loss/image_losses.h"
+#include "langsvr/loss/metrics.h"
+#include "langsvr/util/parallel.h"
+
+namespace langsvr {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+std::vector<float> to_float_rgb(const Image8& image) {
+    std::vector<float> out(image.data.size());
+    for (size_t i = 0; i < out.size(); ++i) out[i] = image.data[i] * (1.0f / 255.0f);
+    return out;
+}
+
+raster::SceneParams<float> params_of(const VoxelScene& scene) {
+    return {scene.fields.density.data(), scene.fields.sh.data(), scene.fields.feature.data(), scene.fields.feature_dim,
+            scene.fields.confidence.data()};
+}
+
+void validate_options(const TrainOptions& o) {
+    auto bad = [](const std::string& what) { throw Error(Status::invalid_argument, "training options: " + what); };
+    if (o.iterations < 1) bad(fmt::format("iterations must be >= 1 (got {})", o.iterations));
+    if (o.init_level < 1 || o.init_level > 9) bad(fmt::format("init_level {} out of range 1..9", o.init_level));
+    if (o.adapt_every < 1) bad("adapt_every must be >= 1");
+    if (o.sh_degree_start < 0 || o.sh_degree_start > 3) bad("sh_degree_start out of range 0..3");
+    if (o.sh_degree_max < o.sh_degree_start || o.sh_degree_max > 3) bad("sh_degree_max out of range sh_degree_start..3");
+    if (!(o.subdivide_fraction >= 0 && o.subdivide_fraction <= 1)) bad("subdivide_fraction must be in [0, 1]");
+    if (o.max_voxels < 1 || o.max_voxels >= (size_t(1) << 29)) bad("max_voxels must be in [1, 2^29)");
+    for (double lr : {o.lr_density, o.lr_sh0, o.lr_shs})
+        if (!(lr >= 0) || !std::isfinite(lr)) bad("learning rates must be finite and >= 0");
+}
+
+}  // namespace
+
+Trainer::Trainer(const Dataset& dataset, const TrainOptions& options) : m_dataset(dataset), m_options(options) {
+    validate_options(options);
+    if (dataset.train.empty()) throw Error(Status::invalid_argument, fmt::format("{}: dataset has no training views", dataset.source));
+    for (const View& v : dataset.train) {
+        if (v.image.width != v.camera.width || v.image.height != v.camera.height || v.image.channels != 3)
+            throw Error(Status::invalid_argument,
+                        fmt::format("{}: view '{}' image is {}x{}x{}, camera expects {}x{}x3", dataset.source, v.name,
+                                    v.image.width, v.image.height, v.image.channels, v.camera.width, v.camera.height));
+        m_train_cameras.push_back(v.camera);
+    }
+    SceneBounds bounds = dataset.bounds;
+    bounds.radius *= options.bounds_scale;
+    GridInitOptions init;
+    init.init_level = options.init_level;
+    init.background_levels = options.background_levels >= 0 ? options.background_levels : (dataset.unbounded ? 5 : 0);
+    init.feature_dim = options.feature_dim;
+    m_scene = initialize_scene(bounds, m_train_cameras, init);
+    m_scene.background = dataset.background;
+    m_scene.active_sh_degree = options.sh_degree_start;
+    m_state.rng_state = options.seed * 0x9E3779B97F4A7C15ull + 1;
+    m_state.priority.assign(m_scene.num_voxels(), 0.0);
+}
+
+int Trainer::scaled(double iterations_in_20k) const {
+    return std::max(1, int(std::lround(iterations_in_20k * m_options.iterations / 20000.0)));
+}
+
+raster::RenderSettings Trainer::render_settings() const {
+    raster::RenderSettings s = m_options.render;
+    s.sh_degree = m_scene.active_sh_degree;
+    if (m_scene.background >= 0) {
+        s.use_background = true;
+        s.background = {m_scene.background, m_scene.background, m_scene.background};
+    }
+    return s;
+}
+
+uint32_t Trainer::next_view() {
+    const size_t n = m_dataset.train.size();
+    const size_t pos = size_t(m_state.iteration) % n;
+    if (pos == 0 || m_state.view_order.size() != n) {
+        // A new epoch: a fresh permutation from the trainer's own generator state.
+        std::mt19937_64 rng(m_state.rng_state);
+        m_state.view_order.resize(n);
+        std::iota(m_state.view_order.begin(), m_state.view_order.end(), 0u);
+        std::shuffle(m_state.view_order.begin(), m_state.view_order.end(), rng);
+        m_state.rng_state = rng();
+    }
+    return m_state.view_order[pos];
+}
+
+bool Trainer::step(TrainProgress* progress) {
+    if (m_state.iteration >= m_options.iterations) return false;
+    const auto start = Clock::now();
+    const View& view = m_dataset.train[next_view()];
+    const int it = ++m_state.iteration;
+    const raster::RenderSettings settings = render_settings();
+
+    raster::RenderResult<float> fwd;
+    fwd.keep_hits = true;  // the backward pass follows at once
+    const raster::SceneParams<float> params = params_of(m_scene);
+    raster::render_forward(m_scene.grid, params, view.camera, settings, raster::channel_rgb, fwd);
+
+    // Photometric loss and its gradient.
+    const int W = view.camera.width, H = view.camera.height;
+    const std::vector<float> target = to_float_rgb(view.image);
+    std::vector<float> dL_drgb(fwd.rgb.size(), 0.0f);
+    const double mse = loss::mse(fwd.rgb.data(), target.data(), W, H, 3, dL_drgb.data(), 1.0);
+    double total = mse;
+    if (m_options.lambda_ssim > 0 && W >= 11 && H >= 11)
+        total += m_options.lambda_ssim * loss::ssim_loss(fwd.rgb.data(), target.data(), W, H, 3, dL_drgb.data(), m_options.lambda_ssim);
+    std::vector<float> dL_dT;
+    if (m_options.lambda_t_concentrate > 0 || m_options.lambda_t_inside > 0) {
+        dL_dT.assign(fwd.transmittance.size(), 0.0f);
+        const double inv_n = 1.0 / double(fwd.transmittance.size());
+        const double lc = m_options.lambda_t_concentrate, li = m_options.lambda_t_inside;
+        for (size_t p = 0; p < dL_dT.size(); ++p) {
+            const double T = fwd.transmittance[p];
+            total += inv_n * (lc * T * T * (1 - T) * (1 - T) + li * T * T);
+            dL_dT[p] = float(inv_n * (lc * 2 * T * (1 - T) * (1 - 2 * T) + li * 2 * T));
+        }
+    }
+
+    std::vector<float> g_density(m_scene.fields.density.size(), 0.0f), g_sh(m_scene.fields.sh.size(), 0.0f);
+    raster::OutputGradients<float> dL;
+    dL.rgb = dL_drgb.data();
+    dL.transmittance = dL_dT.empty() ? nullptr : dL_dT.data();
+    raster::ParamGradients<float> grads;
+    grads.density = g_density.data();
+    grads.sh = g_sh.data();
+    grads.priority = m_state.priority.data();
+    raster::render_backward(m_scene.grid, params, view.camera, settings, fwd, dL, grads);
+
+    const double lr_scale = it > int(m_options.lr_decay_at * m_options.iterations) ? 0.1 : 1.0;
+    optim::AdamSettings adam;
+    adam.lr = m_options.lr_density * lr_scale;
+    optim::adam_step(m_scene.fields.density, g_density, m_state.density, adam);
+    adam.lr = m_options.lr_sh0 * lr_scale;
+    optim::adam_step(m_scene.fields.sh.data(), g_sh.data(), m_scene.num_voxels(), raster::kShCoeffStride, 0, 3, m_state.sh0, adam);
+    if (m_scene.active_sh_degree > 0) {
+        adam.lr = m_options.lr_shs * lr_scale;
+        optim::adam_step(m_scene.fields.sh.data(), g_sh.data(), m_scene.num_voxels(), raster::kShCoeffStride, 3,
+                         raster::kShCoeffStride, m_state.shs, adam);
+    }
+
+    TrainProgress local;
+    TrainProgress& p = progress ? *progress : local;
+    p.event.clear();
+    const int adapt = scaled(m_options.adapt_every);
+    if (it % adapt == 0 && it <= m_options.iterations - adapt / 2) adapt_structure(&p);
+    if (it % adapt == 0 && m_scene.active_sh_degree < std::min(kMaxShDegree, m_options.sh_degree_max)) m_scene.active_sh_degree += 1;
+
+    m_state.elapsed_seconds += std::chrono::duration<double>(Clock::now() - start).count();
+    p.iteration = it;
+    p.total = m_options.iterations;
+    p.loss = total;
+    p.psnr = mse > 0 ? -10.0 * std::log10(mse) : 100.0;
+    p.voxels = m_scene.num_voxels();
+    p.elapsed_seconds = m_state.elapsed_seconds;
+    p.eta_seconds = m_state.elapsed_seconds / it * (m_options.iterations - it);
+    if (!m_options.checkpoint_path.empty() &&
+        ((m_options.checkpoint_every > 0 && it % m_options.checkpoint_every == 0) || it == m_options.iterations)) {
+        save_checkpoint(m_options.checkpoint_path);
+        p.event += (p.event.empty() ? "" : "; ") + std::string("checkpoint saved");
+    }
+    return true;
+}
+
+void Trainer::adapt_structure(TrainProgress* progress) {
+    const int it = m_state.iteration, total = m_options.iterations;
+    const int first = scaled(m_options.adapt_every);
+    const size_t before = m_scene.num_voxels();
+    std::string event;
+
+    // Per-voxel max blending weight over all training views (geometry only, no colour).
+    raster::RenderSettings stats = render_settings();
+    stats.track_max_weight = true;
+    std::vector<float> max_w(before, 0.0f);
+    const raster::SceneParams<float> params = params_of(m_scene);
+    for (const Camera& cam : m_train_cameras) {
+        raster::RenderResult<float> r;
+        raster::render_forward(m_scene.grid, params, cam, stats, 0u, r);
+        for (size_t v = 0; v < before; ++v) max_w[v] = std::max(max_w[v], r.max_weight[v]);
+    }
+
+    if (it <= int(m_options.prune_until * total)) {
+        const double span = std::max(1.0, m_options.prune_until * total - first);
+        const double f = std::clamp((it - first) / span, 0.0, 1.0);
+        const double thr = m_options.prune_threshold_start + f * (m_options.prune_threshold_end - m_options.prune_threshold_start);
+        std::vector<uint8_t> keep(before);
+        size_t kept = 0;
+        for (size_t v = 0; v < before; ++v) kept += keep[v] = max_w[v] >= thr;
+        if (kept == 0) throw Error(Status::internal, "training: pruning would remove every voxel (is the scene visible?)");
+        if (kept < before) {
+            std::vector<double> priority;
+            priority.reserve(kept);
+            for (size_t v = 0; v < before; ++v)
+                if (keep[v]) priority.push_back(m_state.priority[v]);
+            prune_voxels(m_scene, keep);
+            m_state.priority = std::move(priority);
+            event += fmt::format("pruned {} voxels (max weight < {:.2g})", before - kept, thr);
+        }
+    }
+
+    const size_t n = m_scene.num_voxels();
+    if (it <= int(m_options.subdivide_until * total) && n < m_options.max_voxels) {
+        const std::vector<float> footprint = max_screen_footprint(m_scene.grid, m_train_cameras, stats.near_plane);
+        std::vector<size_t> candidates;
+        for (size_t v = 0; v < n; ++v)
+            if (m_scene.grid.levels[v] < kMaxLevel && 0.5 * footprint[v] > m_options.subdivide_min_pixels) candidates.push_back(v);
+        const bool split_all = m_options.subdivide_all_first && it == first;
+        if (!split_all) {
+            // Top subdivide_fraction of all voxels by priority, among the valid ones.
+            const size_t want = size_t(std::ceil(m_options.subdivide_fraction * double(n)));
+            std::sort(candidates.begin(), candidates.end(),
+                      [&](size_t a, size_t b) { return m_state.priority[a] > m_state.priority[b]; });
+            size_t take = std::min(want, candidates.size());
+            while (take > 0 && m_state.priority[candidates[take - 1]] <= 0) --take;
+            candidates.resize(take);
+        }
+        const size_t cap = (m_options.max_voxels - n) / 7;
+        if (candidates.size() > cap) candidates.resize(cap);
+        if (!candidates.empty()) {
+            std::vector<uint8_t> mask(n, 0);
+            for (size_t v : candidates) mask[v] = 1;
+            subdivide_voxels(m_scene, mask);
+            event += fmt::format("{}subdivided {} voxels", event.empty() ? "" : ", ", candidates.size());
+        }
+    }
+    m_state.priority.assign(m_scene.num_voxels(), 0.0);
+    // The parameter layout changed: restart Adam's moments (as SVRaster does).
+    m_state.density.reset(0);
+    m_state.sh0.reset(0);
+    m_state.shs.reset(0);
+    if (progress && !event.empty()) progress->event = fmt::format("{} -> {} voxels", event, m_scene.num_voxels());
+}
+
+void Trainer::run(const TrainCallback& callback) {
+    TrainProgress p;
+    while (step(&p)) {
+        const bool report = !p.event.empty() || p.iteration % std::max(1, m_options.log_every) == 0 ||
+                            p.iteration == m_options.iterations;
+        if (report && callback && !callback(p)) throw Error(Status::cancelled, "training cancelled by the progress callback");
+    }
+}
+
+ImageF render_rgb(const VoxelScene& scene, const Camera& camera, const raster::RenderSettings& settings) {
+    raster::RenderResult<float> r;
+    raster::render_forward(scene.grid, params_of(scene), camera, settings, raster::channel_rgb, r);
+    ImageF img(camera.width, camera.height, 3);
+    for (size_t i = 0; i < img.data.size(); ++i) img.data[i] = std::clamp(r.rgb[i], 0.0f, 1.0f);
+    return img;
+}
+
+EvalResult evaluate_views(const VoxelScene& scene, const std::vector<View>& views, const raster::RenderSettings& settings) {
+    EvalResult out;
+    if (views.empty()) return out;
+    const auto start = Clock::now();
+    for (const View& v : views) {
+        const ImageF rendered = render_rgb(scene, v.camera, settings);
+        const ImageF target = to_image_float(v.image);
+        out.psnr += loss::psnr(rendered, target);
+        out.ssim += loss::ssim(rendered, target);
+        out.views += 1;
+    }
+    out.psnr /= out.views;
+    out.ssim /= out.views;
+    out.seconds_per_view = std::chrono::duration<double>(Clock::now() - start).count() / out.views;
+    return out;
+}
+
+}  // namespace langsvr

@@ -1,0 +1,235 @@
+// SPDX-License-Identifier: Apache-2.0
+// The langsvr command-line tool: train, render, eval and info over the library.
+#include <fmt/format.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <string>
+
+#include "cli_args.h"
+#include "langsvr/image.h"
+#include "langsvr/render/rasterizer.h"
+#include "langsvr/train/data_source.h"
+#include "langsvr/train/trainer.h"
+
+namespace fs = std::filesystem;
+using namespace langsvr;
+
+namespace {
+
+constexpr const char* kUsage = R"(langsvr: language-grounded sparse-voxel scenes
+
+usage: langsvr <command> [options]
+
+commands:
+  train   --data SPEC --out DIR [--iterations N] [--resume] [--checkpoint-every N]
+          [--init-level L] [--max-voxels N] [--seed S] [--log-every N]
+          Trains a scene and writes DIR/scene.ckpt (a resumable checkpoint), DIR/test_*.png
+          renders of held-out views and prints held-out PSNR/SSIM.
+  render  --scene FILE --data SPEC --out DIR [--split test|train] [--view I]
+          [--channels rgb,depth,normal,alpha]
+          Renders views of the dataset: PNG for RGB and alpha, EXR for depth and normal.
+  eval    --scene FILE --data SPEC [--split test|train]
+          PSNR and SSIM on the held-out views (every 8th in file-name order).
+  info    --scene FILE
+          Voxel count, levels, bounds and fields of a scene.
+
+data SPEC: "synth" or "synth:SEED" (the built-in procedural room), a NeRF/instant-ngp
+           transforms*.json file or folder, or a COLMAP model folder.
+data options (all commands with --data):
+  --downscale N     integer image downscale        --max-width W   cap image width
+  --black-background  composite RGBA on black (default white)
+  --no-undistort    ignore lens distortion
+  --synth-views N / --synth-width W / --synth-height H   size of the procedural scene
+  --threads N       CPU threads (also LANGSVR_NUM_THREADS)
+)";
+
+const std::set<std::string> kDataValues = {"data", "downscale", "max-width", "synth-views", "synth-width", "synth-height", "threads"};
+const std::set<std::string> kDataFlags = {"black-background", "no-undistort"};
+
+std::set<std::string> with(std::set<std::string> a, const std::set<std::string>& b) {
+    a.insert(b.begin(), b.end());
+    return a;
+}
+
+Dataset load_data(const cli::Args& args) {
+    DataSourceOptions o;
+    o.files.downscale = args.get_int("downscale", 1);
+    o.files.max_width = args.get_int("max-width", 0);
+    o.files.white_background = !args.flag("black-background");
+    o.files.undistort = !args.flag("no-undistort");
+    o.synth_views = args.get_int("synth-views", 24);
+    o.synth_width = args.get_int("synth-width", 128);
+    o.synth_height = args.get_int("synth-height", 128);
+    const std::string spec = args.require("data");
+    fmt::print("loading {} ...\n", spec);
+    std::fflush(stdout);
+    Dataset d = open_dataset(spec, o, [](size_t done, size_t total) {
+        if (done == total || done % 16 == 0) {
+            fmt::print("\r  images {}/{}", done, total);
+            std::fflush(stdout);
+        }
+    });
+    fmt::print("\r  {} training views, {} held-out views, {}x{}{}\n", d.train.size(), d.test.size(),
+               d.train.empty() ? 0 : d.train[0].camera.width, d.train.empty() ? 0 : d.train[0].camera.height,
+               d.unbounded ? ", unbounded" : "");
+    return d;
+}
+
+raster::RenderSettings settings_for(const VoxelScene& scene) {
+    raster::RenderSettings s;
+    s.sh_degree = scene.active_sh_degree;
+    if (scene.background >= 0) {
+        s.use_background = true;
+        s.background = {scene.background, scene.background, scene.background};
+    }
+    return s;
+}
+
+void print_eval(const EvalResult& e, const char* split) {
+    fmt::print("{} views: {}  PSNR {:.2f} dB  SSIM {:.4f}  ({:.1f} ms per view)\n", split, e.views, e.psnr, e.ssim,
+               1000 * e.seconds_per_view);
+}
+
+int cmd_train(int argc, char** argv) {
+    const cli::Args args(argc, argv, 2,
+                         with(kDataValues, {"out", "iterations", "checkpoint-every", "init-level", "max-voxels", "seed", "log-every"}),
+                         with(kDataFlags, {"resume"}));
+    const Dataset data = load_data(args);
+    const int iterations = args.get_int("iterations", 20000);
+    TrainOptions o = default_train_options(data, iterations);
+    o.seed = uint64_t(args.get_int("seed", 1));
+    o.init_level = args.get_int("init-level", o.init_level);
+    o.max_voxels = size_t(args.get_int("max-voxels", int(o.max_voxels)));
+    o.log_every = args.get_int("log-every", std::max(1, iterations / 50));
+    const fs::path out = args.require("out");
+    fs::create_directories(out);
+    o.checkpoint_path = (out / "scene.ckpt").string();
+    o.checkpoint_every = args.get_int("checkpoint-every", std::max(1, iterations / 10));
+    Trainer trainer(data, o);
+    if (args.flag("resume") && fs::exists(o.checkpoint_path)) {
+        trainer.load_checkpoint(o.checkpoint_path);
+        fmt::print("resumed from {} at iteration {}\n", o.checkpoint_path, trainer.state().iteration);
+    }
+    fmt::print("training {} iterations from {} voxels\n", iterations, trainer.scene().num_voxels());
+    trainer.run([](const TrainProgress& p) {
+        fmt::print("iter {:6d}/{}  loss {:.5f}  psnr {:5.2f}  voxels {:8d}  elapsed {:6.1f}s  eta {:6.1f}s{}\n", p.iteration,
+                   p.total, p.loss, p.psnr, p.voxels, p.elapsed_seconds, p.eta_seconds, p.event.empty() ? "" : "  " + p.event);
+        std::fflush(stdout);
+        return true;
+    });
+    const raster::RenderSettings s = trainer.render_settings();
+    for (size_t i = 0; i < data.test.size(); ++i)
+        write_png((out / fmt::format("test_{:03d}.png", i)).string(), to_image8(render_rgb(trainer.scene(), data.test[i].camera, s)));
+    if (!data.test.empty()) print_eval(evaluate_views(trainer.scene(), data.test, s), "held-out");
+    fmt::print("scene written to {}\n", o.checkpoint_path);
+    return 0;
+}
+
+int cmd_render(int argc, char** argv) {
+    const cli::Args args(argc, argv, 2, with(kDataValues, {"scene", "out", "split", "view", "channels"}), kDataFlags);
+    const VoxelScene scene = read_checkpoint_scene(args.require("scene"));
+    const Dataset data = load_data(args);
+    const std::string split = args.get("split", "test");
+    if (split != "test" && split != "train") throw Error(Status::invalid_argument, "--split must be test or train");
+    const std::vector<View>& views = split == "test" ? data.test : data.train;
+    const std::string channels = args.get("channels", "rgb");
+    uint32_t mask = 0;
+    bool alpha = false;
+    size_t pos = 0;
+    while (pos <= channels.size()) {
+        const size_t comma = channels.find(',', pos);
+        const std::string c = channels.substr(pos, comma == std::string::npos ? std::string::npos : comma - pos);
+        if (c == "rgb") mask |= raster::channel_rgb;
+        else if (c == "depth") mask |= raster::channel_depth;
+        else if (c == "normal") mask |= raster::channel_normal;
+        else if (c == "alpha") alpha = true;
+        else throw Error(Status::invalid_argument, "unknown channel '" + c + "' (use rgb, depth, normal, alpha)");
+        if (comma == std::string::npos) break;
+        pos = comma + 1;
+    }
+    const fs::path out = args.require("out");
+    fs::create_directories(out);
+    const int only = args.get_int("view", -1);
+    if (only >= int(views.size())) throw Error(Status::invalid_argument, fmt::format("--view {} out of range (the {} split has {} views)", only, split, views.size()));
+    const raster::RenderSettings s = settings_for(scene);
+    const raster::SceneParams<float> params{scene.fields.density.data(), scene.fields.sh.data(), scene.fields.feature.data(),
+                                            scene.fields.feature_dim, scene.fields.confidence.data()};
+    for (size_t i = 0; i < views.size(); ++i) {
+        if (only >= 0 && int(i) != only) continue;
+        const Camera& cam = views[i].camera;
+        raster::RenderResult<float> r;
+        raster::render_forward(scene.grid, params, cam, s, mask, r);
+        const std::string stem = (out / fmt::format("{}_{:03d}", split, i)).string();
+        auto image_of = [&](const std::vector<float>& v, int c) {
+            ImageF img(cam.width, cam.height, c);
+            img.data = v;
+            return img;
+        };
+        if (mask & raster::channel_rgb) write_png(stem + "_rgb.png", to_image8(image_of(r.rgb, 3)));
+        if (mask & raster::channel_depth) write_exr(stem + "_depth.exr", image_of(r.depth, 1));
+        if (mask & raster::channel_normal) write_exr(stem + "_normal.exr", image_of(r.normal, 3));
+        if (alpha) {
+            ImageF a(cam.width, cam.height, 1);
+            for (size_t p = 0; p < a.data.size(); ++p) a.data[p] = 1.0f - r.transmittance[p];
+            write_png(stem + "_alpha.png", to_image8(a));
+        }
+        fmt::print("wrote {}_*\n", stem);
+    }
+    return 0;
+}
+
+int cmd_eval(int argc, char** argv) {
+    const cli::Args args(argc, argv, 2, with(kDataValues, {"scene", "split"}), kDataFlags);
+    const VoxelScene scene = read_checkpoint_scene(args.require("scene"));
+    const Dataset data = load_data(args);
+    const std::string split = args.get("split", "test");
+    const std::vector<View>& views = split == "train" ? data.train : data.test;
+    if (views.empty()) throw Error(Status::invalid_argument, "the " + split + " split has no views");
+    print_eval(evaluate_views(scene, views, settings_for(scene)), split == "train" ? "training" : "held-out");
+    return 0;
+}
+
+int cmd_info(int argc, char** argv) {
+    const cli::Args args(argc, argv, 2, {"scene"}, {});
+    const std::string path = args.require("scene");
+    const VoxelScene scene = read_checkpoint_scene(path);
+    size_t per_level[kMaxLevel + 1] = {};
+    for (uint8_t l : scene.grid.levels) per_level[l] += 1;
+    fmt::print("{}\n  voxels {}  grid points {}\n", path, scene.num_voxels(), scene.grid.num_points());
+    fmt::print("  scene cube centre ({:.3f}, {:.3f}, {:.3f}) side {:.3f}{}\n", scene.grid.center.x, scene.grid.center.y,
+               scene.grid.center.z, scene.grid.extent, scene.unbounded ? " (with background shells)" : "");
+    fmt::print("  SH degree {}  feature dim {}  background {}\n", scene.active_sh_degree, scene.fields.feature_dim,
+               scene.background < 0 ? std::string("none") : fmt::format("{:.2f}", scene.background));
+    for (int l = 1; l <= kMaxLevel; ++l)
+        if (per_level[l]) fmt::print("  level {:2d}: {:9d} voxels (size {:.4g})\n", l, per_level[l], scene.grid.level_size(l));
+    return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+    if (argc < 2 || std::string(argv[1]) == "--help" || std::string(argv[1]) == "-h" || std::string(argv[1]) == "help") {
+        std::fputs(kUsage, argc < 2 ? stderr : stdout);
+        return argc < 2 ? 2 : 0;
+    }
+    const std::string cmd = argv[1];
+    try {
+        for (int i = 2; i + 1 < argc; ++i)
+            if (std::string(argv[i]) == "--threads") setenv("LANGSVR_NUM_THREADS", argv[i + 1], 1);
+        if (cmd == "train") return cmd_train(argc, argv);
+        if (cmd == "render") return cmd_render(argc, argv);
+        if (cmd == "eval") return cmd_eval(argc, argv);
+        if (cmd == "info") return cmd_info(argc, argv);
+        fmt::print(stderr, "langsvr: unknown command '{}'\n\n{}", cmd, kUsage);
+        return 2;
+    } catch (const Error& e) {
+        fmt::print(stderr, "langsvr {}: error: {}\n", cmd, e.what());
+        return e.status() == Status::invalid_argument ? 2 : 1;
+    } catch (const std::exception& e) {
+        fmt::print(stderr, "langsvr {}: error: {}\n", cmd, e.what());
+        return 1;
+    }
+}
