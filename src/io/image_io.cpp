@@ -1,0 +1,342 @@
+// SPDX-License-Identifier: Apache-2.0
+// Image files: PNG/JPEG through stb (decoder compiled into Debian's libstb), EXR through OpenEXR.
+#include "langsvr/image.h"
+
+#include <fmt/format.h>
+#include <stb_image.h>
+#include <stb_image_write.h>
+
+#include <ImfChannelList.h>
+#include <ImfFrameBuffer.h>
+#include <ImfHeader.h>
+#include <ImfInputFile.h>
+#include <ImfOutputFile.h>
+
+#include <algorithm>
+#include <climits>
+#include <cmath>
+#include <cstring>
+#include <exception>
+#include <memory>
+
+#include "langsvr/common.h"
+#include "langsvr/util/files.h"
+
+namespace langsvr {
+
+namespace {
+
+enum class FileKind { png, jpeg, exr, unknown };
+
+FileKind sniff(const std::vector<uint8_t>& b) {
+    // Decide by content, never by extension: stb would otherwise take random bytes for a TGA.
+    if (b.size() >= 8 && std::memcmp(b.data(), "\x89PNG\r\n\x1a\n", 8) == 0) return FileKind::png;
+    if (b.size() >= 3 && b[0] == 0xFF && b[1] == 0xD8 && b[2] == 0xFF) return FileKind::jpeg;
+    if (b.size() >= 4 && b[0] == 0x76 && b[1] == 0x2F && b[2] == 0x31 && b[3] == 0x01) return FileKind::exr;
+    return FileKind::unknown;
+}
+
+std::vector<uint8_t> read_image_bytes(const std::string& path, FileKind& kind) {
+    std::vector<uint8_t> bytes = read_file_bytes(path);
+    if (bytes.empty()) throw Error(Status::format_error, fmt::format("{}: empty file, not an image", path));
+    if (bytes.size() > size_t(INT_MAX)) throw Error(Status::unsupported, fmt::format("{}: image file larger than 2 GiB", path));
+    kind = sniff(bytes);
+    if (kind == FileKind::unknown)
+        throw Error(Status::format_error, fmt::format("{}: not a PNG, JPEG or EXR image (unrecognized file signature)", path));
+    return bytes;
+}
+
+struct StbFree {
+    void operator()(void* p) const { stbi_image_free(p); }
+};
+
+std::string stb_reason() {
+    const char* r = stbi_failure_reason();
+    return r ? r : "unknown decoder error";
+}
+
+// Decodes PNG/JPEG; `sixteen` tells whether the samples are 16-bit (only 16-bit PNGs).
+template <class Fn>
+void decode_stb(const std::string& path, const std::vector<uint8_t>& bytes, Fn&& on_pixels) {
+    int w = 0, h = 0, c = 0;
+    const auto* buf = bytes.data();
+    const int len = int(bytes.size());
+    if (!stbi_info_from_memory(buf, len, &w, &h, &c))
+        throw Error(Status::format_error, fmt::format("{}: cannot decode image: {}", path, stb_reason()));
+    if (w <= 0 || h <= 0 || c < 1 || c > 4)
+        throw Error(Status::format_error, fmt::format("{}: invalid image header ({}x{}, {} channels)", path, w, h, c));
+    // Checked before decoding so that a lying header cannot ask for gigabytes.
+    if (w > 65535 || h > 65535 || int64_t(w) * h > (int64_t(1) << 28))
+        throw Error(Status::unsupported, fmt::format("{}: image of {}x{} pixels is too large", path, w, h));
+    if (stbi_is_16_bit_from_memory(buf, len)) {
+        std::unique_ptr<uint16_t, StbFree> px(stbi_load_16_from_memory(buf, len, &w, &h, &c, 0));
+        if (!px) throw Error(Status::format_error, fmt::format("{}: cannot decode image: {}", path, stb_reason()));
+        on_pixels(w, h, c, static_cast<const uint8_t*>(nullptr), px.get());
+    } else {
+        std::unique_ptr<uint8_t, StbFree> px(stbi_load_from_memory(buf, len, &w, &h, &c, 0));
+        if (!px) throw Error(Status::format_error, fmt::format("{}: cannot decode image: {}", path, stb_reason()));
+        on_pixels(w, h, c, px.get(), static_cast<const uint16_t*>(nullptr));
+    }
+}
+
+// Orders EXR channels: R,G,B(,A) or Y(,A) first when present, cNNN by number, others by name.
+std::vector<std::string> exr_channel_order(const Imf::ChannelList& list) {
+    std::vector<std::string> names;
+    for (auto it = list.begin(); it != list.end(); ++it) names.emplace_back(it.name());
+    auto has = [&](const char* n) { return std::find(names.begin(), names.end(), n) != names.end(); };
+    if (has("R") && has("G") && has("B")) {
+        std::vector<std::string> out{"R", "G", "B"};
+        if (has("A")) out.push_back("A");
+        return out;
+    }
+    if (has("Y") && names.size() <= 2) {
+        std::vector<std::string> out{"Y"};
+        if (has("A")) out.push_back("A");
+        return out;
+    }
+    auto numbered = [](const std::string& n, long& v) {
+        if (n.size() < 2 || n[0] != 'c') return false;
+        v = 0;
+        for (size_t i = 1; i < n.size(); ++i) {
+            if (n[i] < '0' || n[i] > '9' || i > 9) return false;
+            v = v * 10 + (n[i] - '0');
+        }
+        return true;
+    };
+    std::stable_sort(names.begin(), names.end(), [&](const std::string& a, const std::string& b) {
+        long va = 0, vb = 0;
+        const bool na = numbered(a, va), nb = numbered(b, vb);
+        if (na && nb) return va < vb;
+        if (na != nb) return na;  // numbered channels first
+        return a < b;
+    });
+    return names;
+}
+
+ImageF read_exr(const std::string& path) {
+    try {
+        Imf::InputFile file(path.c_str());
+        const Imath::Box2i dw = file.header().dataWindow();
+        const int64_t w = int64_t(dw.max.x) - dw.min.x + 1, h = int64_t(dw.max.y) - dw.min.y + 1;
+        if (w <= 0 || h <= 0 || w > 65535 || h > 65535)
+            throw Error(Status::format_error, fmt::format("{}: invalid EXR data window {}x{}", path, w, h));
+        const auto names = exr_channel_order(file.header().channels());
+        if (names.empty()) throw Error(Status::format_error, fmt::format("{}: EXR file has no channels", path));
+        ImageF img(int(w), int(h), int(names.size()));
+        Imf::FrameBuffer fb;
+        const size_t xs = sizeof(float) * names.size(), ys = xs * size_t(w);
+        for (size_t c = 0; c < names.size(); ++c)
+            fb.insert(names[c], Imf::Slice::Make(Imf::FLOAT, img.data.data() + c, dw, xs, ys));
+        file.setFrameBuffer(fb);
+        file.readPixels(dw.min.y, dw.max.y);
+        return img;
+    } catch (const Error&) {
+        throw;
+    } catch (const std::exception& e) {
+        throw Error(Status::format_error, fmt::format("{}: cannot read EXR: {}", path, e.what()));
+    }
+}
+
+void check_image(const std::string& path, int w, int h, int c, size_t size, const char* what) {
+    if (w <= 0 || h <= 0 || c <= 0)
+        throw Error(Status::invalid_argument, fmt::format("{}: cannot write an empty image ({}x{}x{})", path, w, h, c));
+    if (size != size_t(w) * size_t(h) * size_t(c))
+        throw Error(Status::invalid_argument,
+                    fmt::format("{}: {} image data has {} values, expected {}x{}x{}", path, what, size, w, h, c));
+}
+
+}  // namespace
+
+Image8 read_image8(const std::string& path) {
+    FileKind kind{};
+    const auto bytes = read_image_bytes(path, kind);
+    if (kind == FileKind::exr)
+        throw Error(Status::unsupported, fmt::format("{}: EXR holds float data; read it with read_image_float", path));
+    Image8 img;
+    decode_stb(path, bytes, [&](int w, int h, int c, const uint8_t* p8, const uint16_t* p16) {
+        img = Image8(w, h, c);
+        const size_t n = img.data.size();
+        if (p8) {
+            std::memcpy(img.data.data(), p8, n);
+        } else {
+            // Round to nearest rather than stb's truncating >> 8.
+            for (size_t i = 0; i < n; ++i) img.data[i] = uint8_t((uint32_t(p16[i]) * 255u + 32767u) / 65535u);
+        }
+    });
+    return img;
+}
+
+ImageF read_image_float(const std::string& path) {
+    FileKind kind{};
+    const auto bytes = read_image_bytes(path, kind);
+    if (kind == FileKind::exr) return read_exr(path);
+    ImageF img;
+    decode_stb(path, bytes, [&](int w, int h, int c, const uint8_t* p8, const uint16_t* p16) {
+        img = ImageF(w, h, c);
+        const size_t n = img.data.size();
+        if (p8) {
+            for (size_t i = 0; i < n; ++i) img.data[i] = float(p8[i]) / 255.0f;
+        } else {
+            for (size_t i = 0; i < n; ++i) img.data[i] = float(p16[i]);  // 16-bit keeps its integer value
+        }
+    });
+    return img;
+}
+
+void write_png(const std::string& path, const Image8& image) {
+    check_image(path, image.width, image.height, image.channels, image.data.size(), "PNG");
+    if (image.channels > 4)
+        throw Error(Status::invalid_argument, fmt::format("{}: PNG needs 1 to 4 channels, got {}", path, image.channels));
+    if (size_t(image.width) * image.channels > size_t(INT_MAX))
+        throw Error(Status::invalid_argument, fmt::format("{}: image too wide for PNG", path));
+    std::vector<uint8_t> encoded;
+    auto sink = [](void* ctx, void* data, int size) {
+        auto* out = static_cast<std::vector<uint8_t>*>(ctx);
+        const auto* p = static_cast<const uint8_t*>(data);
+        out->insert(out->end(), p, p + size);
+    };
+    if (!stbi_write_png_to_func(sink, &encoded, image.width, image.height, image.channels, image.data.data(),
+                                image.width * image.channels))
+        throw Error(Status::io_error, fmt::format("{}: PNG encoding failed", path));
+    write_file_atomically(path, encoded.data(), encoded.size());
+}
+
+void write_exr(const std::string& path, const ImageF& image) {
+    check_image(path, image.width, image.height, image.channels, image.data.size(), "EXR");
+    std::vector<std::string> names;
+    if (image.channels == 1) {
+        names = {"Y"};
+    } else if (image.channels == 3) {
+        names = {"R", "G", "B"};
+    } else {
+        for (int c = 0; c < image.channels; ++c) names.push_back(fmt::format("c{:03d}", c));
+    }
+    write_file_atomically(path, [&](const std::string& temp) {
+        try {
+            Imf::Header header(image.width, image.height);
+            header.compression() = Imf::ZIP_COMPRESSION;  // lossless: floats read back bit-exact
+            for (const auto& n : names) header.channels().insert(n, Imf::Channel(Imf::FLOAT));
+            Imf::FrameBuffer fb;
+            const size_t xs = sizeof(float) * size_t(image.channels), ys = xs * size_t(image.width);
+            for (int c = 0; c < image.channels; ++c)
+                fb.insert(names[size_t(c)], Imf::Slice(Imf::FLOAT, const_cast<char*>(reinterpret_cast<const char*>(image.data.data() + c)),
+                                                        xs, ys));
+            Imf::OutputFile file(temp.c_str(), header);
+            file.setFrameBuffer(fb);
+            file.writePixels(image.height);
+        } catch (const Error&) {
+            throw;
+        } catch (const std::exception& e) {
+            throw Error(Status::io_error, fmt::format("{}: cannot write EXR: {}", path, e.what()));
+        }
+    });
+}
+
+Image8 to_image8(const ImageF& image) {
+    Image8 out(image.width, image.height, image.channels);
+    const size_t n = std::min(out.data.size(), image.data.size());
+    for (size_t i = 0; i < n; ++i) {
+        const float v = image.data[i];
+        // NaN maps to 0; the comparison form keeps it out of the rounding.
+        const float c = v > 0.0f ? (v < 1.0f ? v : 1.0f) : 0.0f;
+        out.data[i] = uint8_t(std::lround(c * 255.0f));
+    }
+    return out;
+}
+
+ImageF to_image_float(const Image8& image) {
+    ImageF out(image.width, image.height, image.channels);
+    const size_t n = std::min(out.data.size(), image.data.size());
+    for (size_t i = 0; i < n; ++i) out.data[i] = float(image.data[i]) * (1.0f / 255.0f);
+    return out;
+}
+
+namespace {
+
+// One axis of the box filter in exact integer arithmetic: in units of 1/dst of a source pixel,
+// output pixel o covers [o*src, (o+1)*src) and source pixel s covers [s*dst, (s+1)*dst), so
+// every overlap is an integer and the weights of one output sum to `src`.
+struct AxisTaps {
+    std::vector<int> first;     // first source index per output
+    std::vector<int> count;     // number of taps per output
+    std::vector<int64_t> weight;  // flattened overlaps
+    std::vector<size_t> offset;   // start of each output's taps in `weight`
+};
+
+AxisTaps axis_taps(int src, int dst) {
+    AxisTaps t;
+    t.first.resize(size_t(dst));
+    t.count.resize(size_t(dst));
+    t.offset.resize(size_t(dst));
+    for (int o = 0; o < dst; ++o) {
+        const int64_t lo = int64_t(o) * src, hi = int64_t(o + 1) * src;
+        const int s0 = int(lo / dst), s1 = int(std::min<int64_t>((hi - 1) / dst, src - 1));
+        t.first[size_t(o)] = s0;
+        t.count[size_t(o)] = s1 - s0 + 1;
+        t.offset[size_t(o)] = t.weight.size();
+        for (int s = s0; s <= s1; ++s) {
+            const int64_t a = std::max(lo, int64_t(s) * dst), b = std::min(hi, int64_t(s + 1) * dst);
+            t.weight.push_back(b - a);
+        }
+    }
+    return t;
+}
+
+}  // namespace
+
+Image8 resize_area(const Image8& image, int new_width, int new_height) {
+    if (new_width <= 0 || new_height <= 0 || new_width > 65535 || new_height > 65535)
+        throw Error(Status::invalid_argument, fmt::format("resize_area: invalid target size {}x{}", new_width, new_height));
+    if (image.width <= 0 || image.height <= 0 || image.channels <= 0 ||
+        image.data.size() != image.num_pixels() * size_t(image.channels))
+        throw Error(Status::invalid_argument,
+                    fmt::format("resize_area: invalid source image {}x{}x{}", image.width, image.height, image.channels));
+    if (new_width == image.width && new_height == image.height) return image;
+    const int W = image.width, H = image.height, C = image.channels;
+    const AxisTaps tx = axis_taps(W, new_width), ty = axis_taps(H, new_height);
+    // Horizontal pass keeps numerators (scaled by W); the vertical pass divides once by W*H,
+    // so the result is the exactly rounded box average for any ratio.
+    std::vector<int64_t> rows(size_t(H) * new_width * C);
+    for (int y = 0; y < H; ++y)
+        for (int x = 0; x < new_width; ++x)
+            for (int c = 0; c < C; ++c) {
+                int64_t s = 0;
+                const size_t off = tx.offset[size_t(x)];
+                for (int k = 0; k < tx.count[size_t(x)]; ++k)
+                    s += tx.weight[off + size_t(k)] * image.at(tx.first[size_t(x)] + k, y, c);
+                rows[(size_t(y) * new_width + x) * C + c] = s;
+            }
+    Image8 out(new_width, new_height, C);
+    const int64_t den = int64_t(W) * H;
+    for (int y = 0; y < new_height; ++y)
+        for (int x = 0; x < new_width; ++x)
+            for (int c = 0; c < C; ++c) {
+                int64_t s = 0;
+                const size_t off = ty.offset[size_t(y)];
+                for (int k = 0; k < ty.count[size_t(y)]; ++k)
+                    s += ty.weight[off + size_t(k)] * rows[(size_t(ty.first[size_t(y)] + k) * new_width + x) * C + c];
+                out.at(x, y, c) = uint8_t(std::min<int64_t>(255, (s + den / 2) / den));
+            }
+    return out;
+}
+
+Image8 composite_rgba(const Image8& rgba, float background) {
+    if ((rgba.channels != 4 && rgba.channels != 2) || rgba.data.size() != rgba.num_pixels() * size_t(rgba.channels))
+        throw Error(Status::invalid_argument,
+                    fmt::format("composite_rgba: expected an RGBA or gray+alpha image, got {} channels", rgba.channels));
+    const float bg = std::clamp(std::isfinite(background) ? background : 0.0f, 0.0f, 1.0f) * 255.0f;
+    Image8 out(rgba.width, rgba.height, 3);
+    const size_t n = rgba.num_pixels();
+    const int C = rgba.channels;
+    for (size_t i = 0; i < n; ++i) {
+        const uint8_t* p = &rgba.data[i * size_t(C)];
+        const float a = float(p[C - 1]) * (1.0f / 255.0f);
+        for (int c = 0; c < 3; ++c) {
+            const float v = float(C == 4 ? p[c] : p[0]);
+            out.data[i * 3 + size_t(c)] = uint8_t(std::clamp(std::lround(v * a + bg * (1.0f - a)), 0L, 255L));
+        }
+    }
+    return out;
+}
+
+}  // namespace langsvr

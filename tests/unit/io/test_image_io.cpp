@@ -1,0 +1,212 @@
+// SPDX-License-Identifier: Apache-2.0
+#include <fmt/format.h>
+#include <stb_image_write.h>
+
+#include <cmath>
+#include <limits>
+
+#include "io_fixtures.h"
+#include "langsvr/image.h"
+
+using namespace langsvr;
+using namespace langsvr::test;
+
+TEST_CASE("PNG round trip for 1, 2, 3 and 4 channels") {
+    TempDir dir;
+    for (int c = 1; c <= 4; ++c) {
+        const Image8 img = pattern_image(13, 7, c, c);
+        const std::string path = dir.file(fmt::format("p{}.png", c));
+        write_png(path, img);
+        const Image8 back = read_image8(path);
+        CHECK(back.width == 13);
+        CHECK(back.height == 7);
+        CHECK(back.channels == c);
+        CHECK(back.data == img.data);
+        const ImageF f = read_image_float(path);
+        REQUIRE(f.data.size() == img.data.size());
+        for (size_t i = 0; i < f.data.size(); ++i) CHECK(f.data[i] == doctest::Approx(img.data[i] / 255.0f));
+    }
+}
+
+TEST_CASE("JPEG reads as 8-bit, close to what was written") {
+    TempDir dir;
+    Image8 img(32, 16, 3);
+    for (int y = 0; y < 16; ++y)
+        for (int x = 0; x < 32; ++x)
+            for (int c = 0; c < 3; ++c) img.at(x, y, c) = uint8_t(60 + 4 * x + 2 * c);  // smooth: JPEG-friendly
+    const std::string path = dir.file("a.jpg");
+    REQUIRE(stbi_write_jpg(path.c_str(), 32, 16, 3, img.data.data(), 100));
+    const Image8 back = read_image8(path);
+    REQUIRE(back.width == 32);
+    REQUIRE(back.height == 16);
+    REQUIRE(back.channels == 3);
+    double err = 0;
+    for (size_t i = 0; i < img.data.size(); ++i) err += std::abs(int(back.data[i]) - int(img.data[i]));
+    CHECK(err / double(img.data.size()) < 3.0);
+}
+
+TEST_CASE("16-bit PNG: rounded to 8-bit, integer values kept as float") {
+    TempDir dir;
+    const std::vector<uint16_t> v{0, 1, 128, 255, 257, 1000, 32767, 32768, 65534, 65535, 12345, 54321};
+    const std::string path = dir.file("d16.png");
+    write_png16(path, 4, 3, 1, v);
+    const ImageF f = read_image_float(path);
+    REQUIRE(f.width == 4);
+    REQUIRE(f.height == 3);
+    REQUIRE(f.channels == 1);
+    for (size_t i = 0; i < v.size(); ++i) CHECK(f.data[i] == float(v[i]));
+    const Image8 b = read_image8(path);
+    REQUIRE(b.channels == 1);
+    for (size_t i = 0; i < v.size(); ++i) CHECK(int(b.data[i]) == int(std::lround(v[i] * 255.0 / 65535.0)));
+
+    // RGBA 16-bit too.
+    std::vector<uint16_t> rgba(2 * 2 * 4);
+    for (size_t i = 0; i < rgba.size(); ++i) rgba[i] = uint16_t(i * 4000);
+    write_png16(dir.file("c16.png"), 2, 2, 4, rgba);
+    const ImageF g = read_image_float(dir.file("c16.png"));
+    REQUIRE(g.channels == 4);
+    for (size_t i = 0; i < rgba.size(); ++i) CHECK(g.data[i] == float(rgba[i]));
+}
+
+TEST_CASE("EXR round trip is bit-exact for float data") {
+    TempDir dir;
+    for (int c : {1, 2, 3, 4, 7}) {
+        ImageF img(9, 5, c);
+        for (size_t i = 0; i < img.data.size(); ++i) img.data[i] = float(std::sin(double(i) * 1.7) * 1e3) + 1e-3f * float(i);
+        img.data[0] = -0.0f;
+        img.data[1] = std::numeric_limits<float>::denorm_min();
+        img.data[2] = std::numeric_limits<float>::infinity();
+        img.data[3] = 3.0e38f;
+        const std::string path = dir.file(fmt::format("f{}.exr", c));
+        write_exr(path, img);
+        const ImageF back = read_image_float(path);
+        CHECK(back.width == 9);
+        CHECK(back.height == 5);
+        REQUIRE(back.channels == c);
+        CHECK(std::memcmp(back.data.data(), img.data.data(), img.data.size() * sizeof(float)) == 0);
+    }
+}
+
+TEST_CASE("image read errors name the file") {
+    TempDir dir;
+    LANGSVR_CHECK_ERROR_CONTAINS(read_image8(dir.file("missing.png")), "missing.png");
+    write_file(dir.file("empty.png"), "");
+    LANGSVR_CHECK_ERROR_CONTAINS(read_image8(dir.file("empty.png")), "empty.png");
+    write_file(dir.file("text.png"), "this is not an image at all, just some text\n");
+    LANGSVR_CHECK_ERROR_CONTAINS(read_image8(dir.file("text.png")), "text.png");
+    LANGSVR_CHECK_ERROR_CONTAINS(read_image_float(dir.file("text.png")), "text.png");
+    LANGSVR_CHECK_ERROR_CONTAINS(read_image8(dir.path().string()), dir.path().string());
+
+    // Truncated PNGs at every length: each either decodes or throws Error, never crashes.
+    write_png(dir.file("ok.png"), pattern_image(20, 10, 3));
+    const std::string bytes = read_all(dir.file("ok.png"));
+    int errors = 0;
+    for (size_t n = 0; n < bytes.size(); ++n) {
+        write_file(dir.file("cut.png"), bytes.substr(0, n));
+        try {
+            (void)read_image8(dir.file("cut.png"));
+        } catch (const Error& e) {
+            ++errors;
+            CHECK(std::string(e.what()).find("cut.png") != std::string::npos);
+        }
+    }
+    CHECK(errors > int(bytes.size()) / 2);
+
+    // Truncated EXRs: same contract.
+    ImageF img(6, 4, 3, 0.5f);
+    write_exr(dir.file("ok.exr"), img);
+    const std::string exr = read_all(dir.file("ok.exr"));
+    for (size_t n = 0; n < exr.size(); n += 3) {
+        write_file(dir.file("cut.exr"), exr.substr(0, n));
+        try {
+            (void)read_image_float(dir.file("cut.exr"));
+        } catch (const Error& e) {
+            CHECK(std::string(e.what()).find("cut.exr") != std::string::npos);
+        }
+    }
+    LANGSVR_CHECK_ERROR_CONTAINS(read_image8(dir.file("ok.exr")), "ok.exr");
+}
+
+TEST_CASE("write errors") {
+    TempDir dir;
+    Image8 bad(4, 4, 3);
+    bad.data.resize(5);
+    LANGSVR_CHECK_ERROR_CONTAINS(write_png(dir.file("bad.png"), bad), "bad.png");
+    LANGSVR_CHECK_ERROR_CONTAINS(write_png(dir.file("no/such/dir/x.png"), pattern_image(2, 2, 3)), "x.png");
+    LANGSVR_CHECK_ERROR_CONTAINS(write_exr(dir.file("no/such/dir/x.exr"), ImageF(2, 2, 1)), "x.exr");
+    CHECK(!std::filesystem::exists(dir.file("bad.png")));
+}
+
+TEST_CASE("to_image8 / to_image_float") {
+    ImageF f(5, 1, 1);
+    f.data = {-1.0f, 0.0f, 0.5f, 1.0f, std::numeric_limits<float>::quiet_NaN()};
+    const Image8 b = to_image8(f);
+    CHECK(b.data == std::vector<uint8_t>{0, 0, 128, 255, 0});
+    const ImageF g = to_image_float(b);
+    CHECK(g.data[3] == 1.0f);
+    CHECK(g.data[2] == doctest::Approx(128 / 255.0f));
+    Image8 all(256, 1, 1);
+    for (int i = 0; i < 256; ++i) all.data[size_t(i)] = uint8_t(i);
+    CHECK(to_image8(to_image_float(all)).data == all.data);
+}
+
+namespace {
+
+// Brute-force area average by supersampling-free exact overlap in double.
+double reference_area(const Image8& img, int nw, int nh, int x, int y, int c) {
+    const double sx = double(img.width) / nw, sy = double(img.height) / nh;
+    const double x0 = x * sx, x1 = (x + 1) * sx, y0 = y * sy, y1 = (y + 1) * sy;
+    double sum = 0, wsum = 0;
+    for (int j = 0; j < img.height; ++j)
+        for (int i = 0; i < img.width; ++i) {
+            const double ox = std::max(0.0, std::min(x1, i + 1.0) - std::max(x0, double(i)));
+            const double oy = std::max(0.0, std::min(y1, j + 1.0) - std::max(y0, double(j)));
+            sum += ox * oy * img.at(i, j, c);
+            wsum += ox * oy;
+        }
+    return sum / wsum;
+}
+
+}  // namespace
+
+TEST_CASE("resize_area: exact for integer factors, a true box filter for any ratio") {
+    const Image8 img = pattern_image(12, 9, 3, 5);
+    // Integer factor 3: the plain mean of each 3x3 block, rounded.
+    const Image8 r3 = resize_area(img, 4, 3);
+    for (int y = 0; y < 3; ++y)
+        for (int x = 0; x < 4; ++x)
+            for (int c = 0; c < 3; ++c) {
+                int s = 0;
+                for (int j = 0; j < 3; ++j)
+                    for (int i = 0; i < 3; ++i) s += img.at(3 * x + i, 3 * y + j, c);
+                CHECK(int(r3.at(x, y, c)) == (s + 4) / 9);
+            }
+    // Non-integer ratios, down and up, against the brute-force reference.
+    for (auto [nw, nh] : {std::pair{5, 4}, std::pair{7, 2}, std::pair{12, 4}, std::pair{17, 13}, std::pair{1, 1}}) {
+        const Image8 r = resize_area(img, nw, nh);
+        REQUIRE(r.width == nw);
+        REQUIRE(r.height == nh);
+        for (int y = 0; y < nh; ++y)
+            for (int x = 0; x < nw; ++x)
+                for (int c = 0; c < 3; ++c) CHECK(std::abs(r.at(x, y, c) - reference_area(img, nw, nh, x, y, c)) <= 0.5 + 1e-9);
+    }
+    // A constant image stays constant.
+    const Image8 flat(10, 10, 1, 77);
+    for (uint8_t v : resize_area(flat, 3, 7).data) CHECK(v == 77);
+    CHECK(resize_area(img, 12, 9).data == img.data);
+    CHECK_THROWS_AS(resize_area(img, 0, 3), Error);
+}
+
+TEST_CASE("composite_rgba") {
+    Image8 rgba(3, 1, 4);
+    rgba.data = {255, 0, 0, 255, /**/ 0, 255, 0, 0, /**/ 100, 100, 100, 128};
+    const Image8 white = composite_rgba(rgba, 1.0f);
+    CHECK(white.channels == 3);
+    CHECK(white.data == std::vector<uint8_t>{255, 0, 0, 255, 255, 255, 177, 177, 177});
+    const Image8 black = composite_rgba(rgba, 0.0f);
+    CHECK(black.data == std::vector<uint8_t>{255, 0, 0, 0, 0, 0, 50, 50, 50});
+    Image8 ga(1, 1, 2);
+    ga.data = {200, 255};
+    CHECK(composite_rgba(ga, 0.0f).data == std::vector<uint8_t>{200, 200, 200});
+    CHECK_THROWS_AS(composite_rgba(pattern_image(2, 2, 3), 1.0f), Error);
+}
