@@ -27,3 +27,9 @@ foreach(module_dir ${LANGSVR_TEST_MODULES})
     endif()
   endif()
 endforeach()
+
+# The CLI tests run the built tool; they skip with a message where LANGSVR_CLI is unset.
+if(TARGET langsvr_cli AND TARGET test_cli)
+  set_tests_properties(cli PROPERTIES ENVIRONMENT "LANGSVR_CLI=$<TARGET_FILE:langsvr_cli>")
+  add_dependencies(test_cli langsvr_cli)
+endif()

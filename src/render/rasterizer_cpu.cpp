@@ -204,6 +204,50 @@ void walk_tile(const Grid& grid, const T* density, const BinnedVoxels& binned, s
     }
 }
 
+/// dL/dw_i of the distortion regularizer for one ray (m_i is nondecreasing front to back):
+/// 2 (m_i W_<i - WM_<i + WM_>i - m_i W_>i) + 2/3 w_i s_i.
+template <class T>
+void distortion_weight_gradient(const Hit<T>* hits, size_t n, T unit, std::vector<T>& out) {
+    out.assign(n, T(0));
+    T w_total = 0, wm_total = 0;
+    for (size_t i = 0; i < n; ++i) {
+        const T w = hits[i].trans * hits[i].alpha;
+        const T m = T(0.5) * (distortion_distance(hits[i].a, unit) + distortion_distance(hits[i].b, unit));
+        w_total += w;
+        wm_total += w * m;
+    }
+    T w_before = 0, wm_before = 0;
+    for (size_t i = 0; i < n; ++i) {
+        const T w = hits[i].trans * hits[i].alpha;
+        const T ca = distortion_distance(hits[i].a, unit), cb = distortion_distance(hits[i].b, unit);
+        const T m = T(0.5) * (ca + cb);
+        const T w_after = w_total - w_before - w, wm_after = wm_total - wm_before - w * m;
+        out[i] = T(2) * (m * w_before - wm_before + wm_after - m * w_after) + T(2) / T(3) * w * (cb - ca);
+        w_before += w;
+        wm_before += w * m;
+    }
+}
+
+}  // namespace
+
+template <class T>
+T ray_distortion(const RayHit<T>* hits, size_t n, T unit) {
+    T loss = 0;
+    for (size_t i = 0; i < n; ++i) {
+        const T wi = hits[i].trans * hits[i].alpha;
+        const T ai = distortion_distance(hits[i].a, unit), bi = distortion_distance(hits[i].b, unit);
+        const T mi = T(0.5) * (ai + bi);
+        loss += wi * wi * (bi - ai) / T(3);
+        for (size_t j = 0; j < n; ++j) {
+            const T wj = hits[j].trans * hits[j].alpha;
+            const T mj = T(0.5) * (distortion_distance(hits[j].a, unit) + distortion_distance(hits[j].b, unit));
+            loss += wi * wj * std::abs(mi - mj);
+        }
+    }
+    return loss;
+}
+
+namespace {
 }  // namespace
 
 template <class T>
@@ -353,7 +397,9 @@ void render_backward(const Grid& grid, const SceneParams<T>& params, const Camer
             }
             th = &walked;
         }
-        std::vector<T> R_feat(size_t(std::max(k, 0)));
+        std::vector<T> R_feat(size_t(std::max(k, 0))), dist_grad;
+        const T dist_scale = T(s.lambda_distortion / (double(W) * H)), dist_unit = T(s.distortion_unit);
+        const T concentrate = dL.target_rgb ? T(s.lambda_color_concentration / (double(W) * H)) : T(0);
         for (size_t local = 0; local < tp.rays.size(); ++local) {
                 const Hit<T>* hits = th->hits.data() + th->offsets[local];
                 const size_t num_hits = th->offsets[local + 1] - th->offsets[local];
@@ -365,10 +411,12 @@ void render_backward(const Grid& grid, const SceneParams<T>& params, const Camer
                 T R_rgb[3] = {0, 0, 0};
                 if (s.use_background)
                     for (int c = 0; c < 3; ++c) R_rgb[c] = T(s.background[c]);
-                T R_depth = 0, R_conf = 0, Q = 1;
+                T R_depth = 0, R_conf = 0, R_dist = 0, Q = 1;
+                if (dist_scale > T(0)) distortion_weight_gradient(hits, num_hits, dist_unit, dist_grad);
                 Vec3<T> R_normal{};
                 std::fill(R_feat.begin(), R_feat.end(), T(0));
                 const T* gr = g_rgb ? &dL.rgb[pix * 3] : nullptr;
+                const T* target = concentrate > T(0) && g_rgb ? &dL.target_rgb[pix * 3] : nullptr;
                 const T* gn = g_normal ? &dL.normal[pix * 3] : nullptr;
                 const T* gf = g_feat ? &dL.feature[pix * k] : nullptr;
                 const T gd = g_depth ? dL.depth[pix] : T(0), gc = g_conf ? dL.confidence[pix] : T(0),
@@ -384,7 +432,7 @@ void render_backward(const Grid& grid, const SceneParams<T>& params, const Camer
                         const T* c = &fwd.voxel_rgb[size_t(v) * 3];
                         for (int j = 0; j < 3; ++j) {
                             dL_dalpha_over_T += gr[j] * (c[j] - R_rgb[j]);
-                            a.rgb[size_t(v) * 3 + j] += gr[j] * w;
+                            a.rgb[size_t(v) * 3 + j] += gr[j] * w + (target ? concentrate * w * T(2) * (c[j] - target[j]) : T(0));
                             R_rgb[j] = h.alpha * c[j] + (T(1) - h.alpha) * R_rgb[j];
                         }
                     }
@@ -415,6 +463,13 @@ void render_backward(const Grid& grid, const SceneParams<T>& params, const Camer
                         dL_dalpha_over_T += gc * (cv - R_conf);
                         a.confidence[v] += gc * w;
                         R_conf = h.alpha * cv + (T(1) - h.alpha) * R_conf;
+                    }
+                    if (dist_scale > T(0)) {
+                        // The regularizer is a function of the weights w_i: a "channel" whose value
+                        // at voxel i is dL/dw_i, seen with output gradient dist_scale.
+                        const T gw = dist_scale * dist_grad[i];
+                        dL_dalpha_over_T += gw - R_dist;
+                        R_dist = h.alpha * gw + (T(1) - h.alpha) * R_dist;
                     }
                     Q = (T(1) - h.alpha) * Q;
                     const T dL_dalpha = h.trans * dL_dalpha_over_T;
@@ -466,6 +521,8 @@ void render_backward(const Grid& grid, const SceneParams<T>& params, const Camer
         for (size_t e = 0; e < corner.size(); ++e) grads.density[grid.corners[e]] += corner[e];
 }
 
+template float ray_distortion<float>(const RayHit<float>*, size_t, float);
+template double ray_distortion<double>(const RayHit<double>*, size_t, double);
 template void render_forward<float>(const Grid&, const SceneParams<float>&, const Camera&, const RenderSettings&, uint32_t, RenderResult<float>&);
 template void render_forward<double>(const Grid&, const SceneParams<double>&, const Camera&, const RenderSettings&, uint32_t, RenderResult<double>&);
 template void render_backward<float>(const Grid&, const SceneParams<float>&, const Camera&, const RenderSettings&, const RenderResult<float>&, const OutputGradients<float>&, ParamGradients<float>&);

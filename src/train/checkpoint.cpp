@@ -27,10 +27,22 @@ uint64_t fingerprint(const Dataset& d, const TrainOptions& o) {
         h ^= v;
         h *= 1099511628211ull;
     };
+    auto mix_double = [&](double v) {
+        uint64_t bits;
+        std::memcpy(&bits, &v, sizeof bits);
+        mix(bits);
+    };
     mix(d.train.size());
     for (const View& v : d.train) {
         mix(uint64_t(v.camera.width) << 32 | uint64_t(v.camera.height));
         for (char c : v.name) mix(uint64_t(uint8_t(c)));
+        for (double r : v.camera.rotation) mix_double(r);
+        mix_double(v.camera.position.x);
+        mix_double(v.camera.position.y);
+        mix_double(v.camera.position.z);
+        mix_double(v.camera.fx);
+        // A sample of the pixels (every 61st byte) tells different photos apart cheaply.
+        for (size_t i = 0; i < v.image.data.size(); i += 61) mix(v.image.data[i]);
     }
     mix(uint64_t(o.iterations));
     mix(o.seed);
@@ -177,7 +189,10 @@ VoxelScene read_checkpoint_scene(const std::string& path) {
     const std::vector<uint8_t> bytes = read_file_bytes(path);
     BinaryReader r(bytes.data(), bytes.size(), path);
     read_header(r);
-    return read_scene(r);
+    VoxelScene scene = read_scene(r);
+    if (bytes.size() < 8 || std::memcmp(bytes.data() + bytes.size() - 8, kTrailer, 8) != 0)
+        throw Error(Status::format_error, path + ": checkpoint trailer missing (truncated or corrupt file)");
+    return scene;
 }
 
 }  // namespace langsvr

@@ -13,7 +13,7 @@ namespace langsvr {
 Dataset open_dataset(const std::string& spec, const DataSourceOptions& options, const std::function<void(size_t, size_t)>& progress) {
     if (spec == "synth" || spec.rfind("synth:", 0) == 0) {
         synth::SynthOptions so;
-        if (spec.size() > 6) {
+        if (spec.size() >= 6) {
             char* end = nullptr;
             const std::string seed = spec.substr(6);
             so.seed = std::strtoull(seed.c_str(), &end, 10);

@@ -53,7 +53,26 @@ struct RenderSettings {
     bool use_background = false;             ///< add T * background to RGB
     std::array<float, 3> background{0, 0, 0};
     bool track_max_weight = false;           ///< record each voxel's max blending weight
+    /// Weight of the distortion regularizer (Mip-NeRF 360), applied as a gradient in
+    /// render_backward only: per pixel sum_ij w_i w_j |m_i - m_j| + 1/3 sum_i w_i^2 s_i over the
+    /// voxel segments, with distances contracted (see distortion_distance), divided by the pixel
+    /// count. It pulls each ray's weight together and removes floaters.
+    double lambda_distortion = 0;
+    double distortion_unit = 1.0;            ///< world distance mapped to 1 before contraction
+    /// Weight of the colour-concentration regularizer, applied as a gradient in render_backward
+    /// only (needs OutputGradients::target_rgb): per pixel sum_i w_i |c_i - target|^2 with the
+    /// weights w_i held fixed, divided by the pixel count. It pulls each voxel's colour towards
+    /// the pixels it covers.
+    double lambda_color_concentration = 0;
 };
+
+/// Contracted distance used by the distortion regularizer: x = t / unit, then x below 1 and
+/// 2 - 1/x above, so far segments count less (Mip-NeRF 360's contraction).
+template <class T>
+inline T distortion_distance(T t, T unit) {
+    const T x = t / unit;
+    return x < T(1) ? x : T(2) - T(1) / x;
+}
 
 /// Views of the scene's parameters in the scalar type being rendered (float, or double for
 /// gradient checks). Pointers for channels that are not rendered may be null.
@@ -120,6 +139,7 @@ struct OutputGradients {
     const T* feature = nullptr;
     const T* confidence = nullptr;
     const T* transmittance = nullptr;
+    const T* target_rgb = nullptr;  ///< [H, W, 3] for the colour-concentration regularizer
 };
 
 /// Parameter gradients; each non-null buffer is ADDED to. priority gets sum |dL/dalpha * alpha|
@@ -132,6 +152,11 @@ struct ParamGradients {
     T* confidence = nullptr;  ///< [N]
     double* priority = nullptr;  ///< [N]
 };
+
+/// Distortion regularizer of one ray's hits (front to back), the quantity whose gradient
+/// render_backward applies with RenderSettings::lambda_distortion (before the 1/pixels factor).
+template <class T>
+T ray_distortion(const RayHit<T>* hits, size_t count, T unit);
 
 /// Renders `channels` of the scene for one camera. Throws Error for invalid settings.
 template <class T>

@@ -197,3 +197,76 @@ TEST_CASE("backward from hits kept by the forward pass equals backward that re-w
     CHECK(a == b);
     CHECK(sa == sb);
 }
+
+TEST_CASE("distortion regularizer gradient matches finite differences of its value") {
+    std::mt19937_64 rng(41);
+    const Grid grid = test::random_grid(rng, 3);
+    test::RandomParams p = test::random_params(rng, grid, 0);
+    const Camera cam = test::random_camera(rng, 20, 16);
+    RenderSettings s = test_settings();
+    s.lambda_distortion = 0.7;
+    s.distortion_unit = 1.3;
+    const double npix = double(cam.width) * cam.height;
+    auto evaluate = [&] {
+        RenderResult<double> r;
+        r.keep_hits = true;
+        render_forward(grid, p.view(), cam, s, 0u, r);
+        double total = 0;
+        for (const auto& th : r.tile_hits)
+            for (size_t l = 0; l + 1 < th.offsets.size(); ++l)
+                total += ray_distortion(th.hits.data() + th.offsets[l], size_t(th.offsets[l + 1] - th.offsets[l]), s.distortion_unit);
+        return s.lambda_distortion * total / npix;
+    };
+    RenderResult<double> fwd;
+    render_forward(grid, p.view(), cam, s, 0u, fwd);
+    std::vector<double> g_density(p.density.size(), 0);
+    ParamGradients<double> grads{g_density.data(), nullptr, nullptr, nullptr, nullptr};
+    render_backward(grid, p.view(), cam, s, fwd, OutputGradients<double>{}, grads);
+    CHECK(evaluate() > 0);
+    check_group("density (distortion)", p.density, g_density, rng, evaluate, 40);
+}
+
+TEST_CASE("colour concentration adds exactly 2 w (c - target) / pixels to each voxel colour gradient") {
+    std::mt19937_64 rng(43);
+    const Grid grid = test::random_grid(rng, 2);
+    test::RandomParams p = test::random_params(rng, grid, 0);
+    const Camera cam = test::random_camera(rng, 16, 16);
+    RenderSettings s = test_settings();
+    s.sh_degree = 0;
+    std::vector<double> target(16 * 16 * 3), zero(16 * 16 * 3, 0.0);
+    std::uniform_real_distribution<double> u(0, 1);
+    for (auto& t : target) t = u(rng);
+    RenderResult<double> fwd;
+    fwd.keep_hits = true;
+    render_forward(grid, p.view(), cam, s, channel_rgb, fwd);
+    // Reference: the regularizer's value with weights frozen is sum_i w_i |c_i - t|^2; with SH degree
+    // 0, dc/dsh_dc = Y_0, so dL/dsh_dc[v] = Y_0 * sum over pixels 2 w (c - t) / pixels.
+    std::vector<double> expect(p.sh.size(), 0.0);
+    s.lambda_color_concentration = 0.5;
+    OutputGradients<double> og;
+    og.rgb = zero.data();
+    og.target_rgb = target.data();
+    std::vector<double> g_sh(p.sh.size(), 0.0);
+    ParamGradients<double> grads{nullptr, g_sh.data(), nullptr, nullptr, nullptr};
+    render_backward(grid, p.view(), cam, s, fwd, og, grads);
+    for (size_t t = 0; t < fwd.tile_hits.size(); ++t) {
+        const auto& th = fwd.tile_hits[t];
+        for (size_t l = 0; l + 1 < th.offsets.size(); ++l) {
+            const size_t pix = l;  // one 16x16 tile: local index == pixel index
+            for (uint32_t h = th.offsets[l]; h < th.offsets[l + 1]; ++h) {
+                const auto& hit = th.hits[h];
+                const double w = hit.trans * hit.alpha;
+                for (int c = 0; c < 3; ++c)
+                    expect[size_t(hit.voxel) * 48 + c] += 0.28209479177387814 * 0.5 / 256.0 * 2 * w *
+                                                          (fwd.voxel_rgb[size_t(hit.voxel) * 3 + c] - target[pix * 3 + c]);
+            }
+        }
+    }
+    double max_err = 0, max_val = 0;
+    for (size_t i = 0; i < expect.size(); ++i) {
+        max_err = std::max(max_err, std::abs(expect[i] - g_sh[i]));
+        max_val = std::max(max_val, std::abs(expect[i]));
+    }
+    CHECK(max_val > 0);
+    CHECK(max_err <= 1e-12 * std::max(1.0, max_val));
+}
