@@ -71,34 +71,46 @@ void bin_voxels(const Grid& grid, const Camera& cam, double near_plane, BinnedVo
         const Vec3d lo = grid.voxel_min(v);
         const double s = grid.voxel_size(v);
         double umin = 1e300, umax = -1e300, vmin = 1e300, vmax = -1e300;
-        int in_front = 0;
         unsigned bits = 0;
+        Vec3d q[8];
+        int in_front = 0;
         for (unsigned c = 0; c < 8; ++c) {
             const Vec3d p = lo + Vec3d{double((c >> 2) & 1), double((c >> 1) & 1), double(c & 1)} * s;
             bits |= 1u << ((unsigned(p.x < cam.position.x) << 2) | (unsigned(p.y < cam.position.y) << 1) |
                            unsigned(p.z < cam.position.z));
-            const Vec3d q = cam.to_camera(p);
-            if (q.z <= near_plane) continue;
-            ++in_front;
-            const double u = cam.fx * q.x / q.z + cam.cx, w = cam.fy * q.y / q.z + cam.cy;
+            q[c] = cam.to_camera(p);
+            in_front += q[c].z > near_plane;
+        }
+        if (in_front == 0) return;
+        auto extend = [&](const Vec3d& p) {
+            const double u = cam.fx * p.x / p.z + cam.cx, w = cam.fy * p.y / p.z + cam.cy;
             umin = std::min(umin, u);
             umax = std::max(umax, u);
             vmin = std::min(vmin, w);
             vmax = std::max(vmax, w);
+        };
+        for (unsigned c = 0; c < 8; ++c) {
+            if (q[c].z > near_plane) extend(q[c]);
+            // The part in front of the near plane is the box clipped by it: its vertices are the
+            // corners in front plus the points where the 12 edges cross the plane.
+            for (unsigned axis = 0; axis < 3; ++axis) {
+                const unsigned d = c | (4u >> axis);
+                if (d == c) continue;
+                const bool fc = q[c].z > near_plane, fd = q[d].z > near_plane;
+                if (fc == fd) continue;
+                const double t = (near_plane - q[c].z) / (q[d].z - q[c].z);
+                Vec3d p = q[c] + (q[d] - q[c]) * t;
+                p.z = near_plane;
+                extend(p);
+            }
         }
-        if (in_front == 0) return;
-        int x0, x1, y0, y1;
-        if (in_front < 8) {
-            // The box crosses the near plane: its projection is unbounded, so take the whole image.
-            x0 = 0, y0 = 0, x1 = W - 1, y1 = H - 1;
-        } else {
-            // Pixel centres px + 0.5 inside [umin, umax], widened by one pixel against rounding.
-            x0 = int(std::max(0.0, std::floor(umin - 0.5)));
-            y0 = int(std::max(0.0, std::floor(vmin - 0.5)));
-            x1 = int(std::min(double(W - 1), std::ceil(umax - 0.5)));
-            y1 = int(std::min(double(H - 1), std::ceil(vmax - 0.5)));
-            if (umax < 0 || vmax < 0 || umin > W || vmin > H || x0 > x1 || y0 > y1) return;
-        }
+        // Pixel centres px + 0.5 inside [umin, umax], widened by one pixel against rounding.
+        if (umax < 0 || vmax < 0 || umin > W || vmin > H) return;
+        const int x0 = int(std::max(0.0, std::floor(umin - 0.5)));
+        const int y0 = int(std::max(0.0, std::floor(vmin - 0.5)));
+        const int x1 = int(std::min(double(W - 1), std::ceil(umax - 0.5)));
+        const int y1 = int(std::min(double(H - 1), std::ceil(vmax - 0.5)));
+        if (x0 > x1 || y0 > y1) return;
         int32_t* r = &out.pixel_rect[v * 4];
         r[0] = x0, r[1] = y0, r[2] = x1, r[3] = y1;
         octants[v] = uint8_t(bits);

@@ -101,7 +101,12 @@ bool Trainer::step(TrainProgress* progress) {
     const auto start = Clock::now();
     const View& view = m_dataset.train[next_view()];
     const int it = ++m_state.iteration;
-    const raster::RenderSettings settings = render_settings();
+    raster::RenderSettings settings = render_settings();
+    settings.lambda_color_concentration = m_options.lambda_color_concentration;
+    if (it > int(m_options.distortion_from * m_options.iterations)) {
+        settings.lambda_distortion = m_options.lambda_distortion;
+        settings.distortion_unit = 0.5 * m_scene.inside_extent;  // the main region's radius
+    }
 
     raster::RenderResult<float> fwd;
     fwd.keep_hits = true;  // the backward pass follows at once
@@ -132,6 +137,7 @@ bool Trainer::step(TrainProgress* progress) {
     raster::OutputGradients<float> dL;
     dL.rgb = dL_drgb.data();
     dL.transmittance = dL_dT.empty() ? nullptr : dL_dT.data();
+    dL.target_rgb = target.data();
     raster::ParamGradients<float> grads;
     grads.density = g_density.data();
     grads.sh = g_sh.data();
@@ -197,8 +203,10 @@ void Trainer::adapt_structure(TrainProgress* progress) {
         std::vector<uint8_t> keep(before);
         size_t kept = 0;
         for (size_t v = 0; v < before; ++v) kept += keep[v] = max_w[v] >= thr;
-        if (kept == 0) throw Error(Status::internal, "training: pruning would remove every voxel (is the scene visible?)");
-        if (kept < before) {
+        if (kept == 0) {
+            // Nothing has become opaque enough yet (very short runs): keep everything.
+            event += "pruning skipped (no voxel above the threshold yet)";
+        } else if (kept < before) {
             std::vector<double> priority;
             priority.reserve(kept);
             for (size_t v = 0; v < before; ++v)

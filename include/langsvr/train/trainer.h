@@ -45,6 +45,9 @@ struct TrainOptions {
     double lambda_ssim = 0.02;
     double lambda_t_concentrate = 0;  ///< mean(T^2 (1-T)^2): pushes pixels to fully on/off (objects on a background)
     double lambda_t_inside = 0;       ///< mean(T^2): no see-through pixels (enclosed or real scenes)
+    double lambda_distortion = 0.1;   ///< Mip-NeRF 360 distortion (gradient only), from distortion_from
+    double distortion_from = 0.5;     ///< fraction of the run
+    double lambda_color_concentration = 0.01;  ///< pulls voxel colours towards the pixels they cover
     // Adaptive structure
     int adapt_every = 1000;        ///< in the 20k schedule; scaled
     double prune_until = 0.9;      ///< fraction of the run

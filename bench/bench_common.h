@@ -1,0 +1,279 @@
+// SPDX-License-Identifier: Apache-2.0
+// Shared pieces of the bench/ programs: argument parsing, machine and build facts, render
+// timing, the Markdown table and atomic JSON output. Header-only; each program includes it once.
+#pragma once
+
+#include <fmt/format.h>
+#include <sched.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <ctime>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <set>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "langsvr/common.h"
+#include "langsvr/grid/voxel_scene.h"
+#include "langsvr/render/rasterizer.h"
+
+#ifndef LANGSVR_GIT_COMMIT
+#define LANGSVR_GIT_COMMIT "unknown"
+#endif
+
+namespace langsvr::bench {
+
+using Clock = std::chrono::steady_clock;
+
+/// Bad command-line usage: reported with the usage text and exit code 2.
+struct ArgError : std::runtime_error {
+    using std::runtime_error::runtime_error;
+};
+
+/// "--name value" options and "--flag" switches; anything else is an ArgError.
+class Args {
+public:
+    Args(int argc, char** argv, const std::set<std::string>& values, const std::set<std::string>& flags) {
+        for (int i = 1; i < argc; ++i) {
+            const std::string a = argv[i];
+            if (a == "--help" || a == "-h") {
+                m_help = true;
+                continue;
+            }
+            if (a.rfind("--", 0) != 0) throw ArgError("unexpected argument '" + a + "'");
+            const std::string name = a.substr(2);
+            if (flags.count(name)) {
+                m_flags.insert(name);
+            } else if (values.count(name)) {
+                if (i + 1 >= argc) throw ArgError("option " + a + " needs a value");
+                m_values[name] = argv[++i];
+            } else {
+                throw ArgError("unknown option " + a);
+            }
+        }
+    }
+    bool help() const { return m_help; }
+    bool has(const std::string& name) const { return m_values.count(name) != 0; }
+    bool flag(const std::string& name) const { return m_flags.count(name) != 0; }
+    std::string get(const std::string& name, const std::string& fallback = "") const {
+        auto it = m_values.find(name);
+        return it == m_values.end() ? fallback : it->second;
+    }
+    std::string require(const std::string& name) const {
+        auto it = m_values.find(name);
+        if (it == m_values.end()) throw ArgError("missing required option --" + name);
+        return it->second;
+    }
+    /// An integer in [min, max].
+    long long get_int(const std::string& name, long long fallback, long long min = 0, long long max = 2147483647LL) const {
+        auto it = m_values.find(name);
+        if (it == m_values.end()) return fallback;
+        char* end = nullptr;
+        errno = 0;
+        const long long v = std::strtoll(it->second.c_str(), &end, 10);
+        if (errno || end == it->second.c_str() || *end)
+            throw ArgError("option --" + name + " expects an integer, got '" + it->second + "'");
+        if (v < min || v > max) throw ArgError(fmt::format("option --{} must be in [{}, {}], got {}", name, min, max, v));
+        return v;
+    }
+    /// A finite number > 0.
+    double get_positive(const std::string& name, double fallback) const {
+        auto it = m_values.find(name);
+        if (it == m_values.end()) return fallback;
+        char* end = nullptr;
+        const double v = std::strtod(it->second.c_str(), &end);
+        if (end == it->second.c_str() || *end || !std::isfinite(v) || v <= 0)
+            throw ArgError("option --" + name + " expects a positive number, got '" + it->second + "'");
+        return v;
+    }
+
+private:
+    std::map<std::string, std::string> m_values;
+    std::set<std::string> m_flags;
+    bool m_help = false;
+};
+
+/// Sets LANGSVR_NUM_THREADS from "--threads N" before the library reads it (it is read once).
+inline void apply_threads_option(int argc, char** argv) {
+    for (int i = 1; i + 1 < argc; ++i)
+        if (std::string(argv[i]) == "--threads") setenv("LANGSVR_NUM_THREADS", argv[i + 1], 1);
+}
+
+/// The command line, arguments with spaces or quotes single-quoted as a shell would need.
+inline std::string command_line(int argc, char** argv) {
+    std::string out;
+    for (int i = 0; i < argc; ++i) {
+        std::string a = argv[i];
+        if (a.empty() || a.find_first_of(" \t\"'$\\") != std::string::npos) {
+            std::string q = "'";
+            for (char c : a) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
+            a = q + "'";
+        }
+        out += (i ? " " : "") + a;
+    }
+    return out;
+}
+
+/// Current time in UTC, ISO 8601 ("2024-05-01T12:34:56Z").
+inline std::string utc_now_iso() {
+    const std::time_t t = std::time(nullptr);
+    std::tm tm{};
+    gmtime_r(&t, &tm);
+    char buf[32];
+    std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
+    return buf;
+}
+
+/// "model name" from /proc/cpuinfo, "unknown" where it cannot be read.
+inline std::string cpu_model() {
+    std::ifstream in("/proc/cpuinfo");
+    std::string line;
+    while (std::getline(in, line)) {
+        if (line.rfind("model name", 0) != 0) continue;
+        const size_t colon = line.find(':');
+        if (colon == std::string::npos) continue;
+        std::string v = line.substr(colon + 1);
+        const size_t b = v.find_first_not_of(" \t");
+        return b == std::string::npos ? "unknown" : v.substr(b);
+    }
+    return "unknown";
+}
+
+/// Processors this process may run on (what `nproc` prints).
+inline int available_cpus() {
+    cpu_set_t set;
+    CPU_ZERO(&set);
+    if (sched_getaffinity(0, sizeof set, &set) == 0) return CPU_COUNT(&set);
+    const long n = sysconf(_SC_NPROCESSORS_ONLN);
+    return n > 0 ? int(n) : 1;
+}
+
+/// Peak resident set size (VmHWM of /proc/self/status) in MB; negative where unavailable.
+inline double peak_rss_mb() {
+    std::ifstream in("/proc/self/status");
+    std::string line;
+    while (std::getline(in, line))
+        if (line.rfind("VmHWM:", 0) == 0) return std::strtod(line.c_str() + 6, nullptr) / 1024.0;  // kB
+    return -1.0;
+}
+
+/// The facts every benchmark result carries so that numbers can be compared over time.
+inline nlohmann::json provenance(int argc, char** argv, int threads) {
+    return {{"machine", {{"cpu", cpu_model()}, {"nproc", available_cpus()}}},
+            {"threads", threads},
+            {"git_commit", LANGSVR_GIT_COMMIT},
+            {"command", command_line(argc, argv)},
+            {"date_utc", utc_now_iso()}};
+}
+
+/// Fails early (before a long run) if the folder that is to hold `path` does not exist.
+inline void require_output_folder(const std::string& path) {
+    const std::filesystem::path parent = std::filesystem::path(path).parent_path();
+    if (!parent.empty() && !std::filesystem::is_directory(parent))
+        throw Error(Status::io_error, fmt::format("{}: folder {} does not exist", path, parent.string()));
+}
+
+/// Writes `j` to PATH.tmp, then renames it over PATH.
+inline void write_json_atomic(const std::string& path, const nlohmann::json& j) {
+    const std::string tmp = path + ".tmp";
+    {
+        std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+        if (!out) throw Error(Status::io_error, fmt::format("{}: cannot open for writing", tmp));
+        out << j.dump(2) << '\n';
+        out.flush();
+        if (!out) throw Error(Status::io_error, fmt::format("{}: write failed", tmp));
+    }
+    if (std::rename(tmp.c_str(), path.c_str()) != 0) {
+        std::remove(tmp.c_str());
+        throw Error(Status::io_error, fmt::format("{}: cannot rename from {}", path, tmp));
+    }
+}
+
+/// A two-column Markdown table.
+inline void print_table(const std::vector<std::pair<std::string, std::string>>& rows, const std::string& header = "metric") {
+    size_t w0 = header.size(), w1 = 5;
+    for (const auto& [k, v] : rows) {
+        w0 = std::max(w0, k.size());
+        w1 = std::max(w1, v.size());
+    }
+    fmt::print("| {:<{}} | {:<{}} |\n", header, w0, "value", w1);
+    fmt::print("|{:-<{}}|{:-<{}}|\n", "", w0 + 2, "", w1 + 2);
+    for (const auto& [k, v] : rows) fmt::print("| {:<{}} | {:<{}} |\n", k, w0, v, w1);
+    std::fflush(stdout);
+}
+
+/// Render settings stored with a scene (its SH degree and background), as the CLI uses them.
+inline raster::RenderSettings settings_for(const VoxelScene& scene) {
+    raster::RenderSettings s;
+    s.sh_degree = scene.active_sh_degree;
+    if (scene.background >= 0) {
+        s.use_background = true;
+        s.background = {scene.background, scene.background, scene.background};
+    }
+    return s;
+}
+
+inline raster::SceneParams<float> params_of(const VoxelScene& scene) {
+    return {scene.fields.density.data(), scene.fields.sh.data(), scene.fields.feature.data(), scene.fields.feature_dim,
+            scene.fields.confidence.data()};
+}
+
+struct RenderTiming {
+    int frames = 0;
+    double ms_per_frame = 0;  ///< mean over the timed frames
+    double ms_min = 0;        ///< fastest frame
+    double fps = 0;           ///< 1000 / ms_per_frame
+    nlohmann::json to_json() const { return {{"frames", frames}, {"ms_per_frame", ms_per_frame}, {"ms_min", ms_min}, {"fps", fps}}; }
+};
+
+/// Times `frames` renders of `channels` over `cameras` (cycled) after one untimed warm-up render
+/// of the first camera. With `backward`, each frame is render_forward (hits kept, as training
+/// does) followed by render_backward with dL/drgb = 1 into density and SH gradient buffers.
+inline RenderTiming time_render(const VoxelScene& scene, const std::vector<Camera>& cameras, const raster::RenderSettings& settings,
+                                uint32_t channels, bool backward, int frames) {
+    if (cameras.empty()) throw Error(Status::invalid_argument, "no views to render");
+    const raster::SceneParams<float> params = params_of(scene);
+    size_t max_pixels = 0;
+    for (const Camera& c : cameras) max_pixels = std::max(max_pixels, size_t(c.width) * c.height);
+    std::vector<float> ones(backward ? max_pixels * 3 : 0, 1.0f);
+    std::vector<float> g_density(backward ? scene.fields.density.size() : 0), g_sh(backward ? scene.fields.sh.size() : 0);
+    raster::OutputGradients<float> dL;
+    dL.rgb = ones.data();
+    raster::ParamGradients<float> grads;
+    grads.density = g_density.data();
+    grads.sh = g_sh.data();
+
+    auto one = [&](const Camera& cam) {
+        raster::RenderResult<float> r;
+        r.keep_hits = backward;
+        raster::render_forward(scene.grid, params, cam, settings, channels, r);
+        if (backward) raster::render_backward(scene.grid, params, cam, settings, r, dL, grads);
+    };
+    one(cameras[0]);  // warm-up: page in the scene, grow the allocator
+    RenderTiming t;
+    t.frames = std::max(1, frames);
+    double total = 0, best = 1e300;
+    for (int i = 0; i < t.frames; ++i) {
+        const auto start = Clock::now();
+        one(cameras[size_t(i) % cameras.size()]);
+        const double ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
+        total += ms;
+        best = std::min(best, ms);
+    }
+    t.ms_per_frame = total / t.frames;
+    t.ms_min = best;
+    t.fps = t.ms_per_frame > 0 ? 1000.0 / t.ms_per_frame : 0;
+    return t;
+}
+
+}  // namespace langsvr::bench
