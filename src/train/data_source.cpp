@@ -34,10 +34,10 @@ TrainOptions default_train_options(const Dataset& dataset, int iterations) {
     TrainOptions o;
     o.iterations = iterations;
     // Short runs keep the schedule's shape but need larger steps to get as far: learning rates
-    // grow with the square root of the shortening (SVRaster's sche_mult grows them linearly,
-    // which is unstable for the 10-20x shorter CPU runs).
+    // grow with the square root of the shortening, at most 2x (SVRaster's sche_mult grows them
+    // linearly, which made the 10-20x shorter CPU runs noisy).
     const double shortening = std::max(1.0, 20000.0 / std::max(1, iterations));
-    const double lr_scale = std::sqrt(shortening);
+    const double lr_scale = std::min(2.0, std::sqrt(shortening));
     o.lr_density *= lr_scale;
     o.lr_sh0 *= lr_scale;
     o.lr_shs *= lr_scale;
@@ -49,14 +49,14 @@ TrainOptions default_train_options(const Dataset& dataset, int iterations) {
         o.lambda_t_concentrate = 0.1;
         o.subdivide_all_first = true;
         o.subdivide_min_pixels = 0.5;
+        if (iterations < 20000) o.init_level = 5;  // 32^3 -> 262k after the first split: CPU-sized
     } else {
         // An enclosed scene (the procedural room): every ray ends on a surface, colours are
         // view-independent.
         o.sh_degree_start = 0;
         o.sh_degree_max = 1;
-        o.lambda_t_inside = 0.01;
         o.init_level = 5;
-        o.subdivide_all_first = true;
+        o.lambda_distortion = 0;
     }
     return o;
 }

@@ -44,8 +44,9 @@ void reset_fields(VoxelScene& scene, int feature_dim);
 
 /// Splits every voxel with mask[v] != 0 into its 8 children (up to level 16). Children copy the
 /// parent's SH, feature and confidence; their corner densities are the parent's trilinear field
-/// sampled at the child corners, so the rendered density is unchanged. Corner values are then
-/// averaged into the rebuilt shared points.
+/// sampled at the child corners, so the field is unchanged where the grid stays conforming. Corner
+/// values are then averaged into the rebuilt shared points, which changes the field only where a
+/// new corner coincides with a finer neighbour's hanging corner.
 void subdivide_voxels(VoxelScene& scene, const std::vector<uint8_t>& mask);
 
 /// Keeps the voxels with keep[v] != 0 and drops the rest (with their corner points if unused).

@@ -21,7 +21,7 @@ bool has_transforms_json(const std::string& folder);
 ///
 /// Intrinsics: fl_x/fl_y or camera_angle_x/camera_angle_y (fy = fx when neither y value is
 /// given), cx/cy (default w/2, h/2), w/h (default: the image's size; if given, the image must
-/// match), radial-tangential k1 k2 k3 p1 p2; every key may be overridden per frame. Poses are 4x4
+/// match), radial-tangential k1 k2 k3 p1 p2; every key may be overridden per frame. Poses are 4x4 (or 3x4)
 /// camera-to-world in OpenGL axes, converted to OpenCV axes. NeRF-synthetic files (camera_angle_x
 /// and no fl_x) are bounded with center 0 and radius 1.5; instant-ngp files are unbounded with
 /// bounds_from_cameras. Throws Error naming the file (and frame) and the problem.

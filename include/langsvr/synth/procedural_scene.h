@@ -179,7 +179,7 @@ private:
 /// train/test, plus num_eval_views labelled evaluation views. Per view:
 ///  - image: RGB render; depth_prior = a * depth + b + depth_prior_noise * N(0,1), with per-view
 ///    a in [0.5, 2], b in [-0.5, 0.5] metres (an affine-ambiguous monocular estimate);
-///  - geometry_features: geometry_feature_dim channels, tanh of a fixed random projection of
+///  - geometry_features: geometry_feature_dim channels, a tanh-like squashing (Padé approximant, exact across platforms) of a fixed random projection of
 ///    [normal, smooth functions of the world position, a per-instance embedding];
 ///  - language: LangSplat layout, levels default/s/m/l (s = parts, m = objects and room
 ///    surfaces, l = groups, default = m), each mask's row the LexiconTextEncoder vector of its

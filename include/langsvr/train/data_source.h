@@ -24,10 +24,12 @@ Dataset open_dataset(const std::string& spec, const DataSourceOptions& options =
 
 /// Training defaults suited to a dataset and a run length:
 ///  - bounded scenes with a constant background (NeRF-synthetic): SH from degree 0, transmittance
-///    concentration 0.1, every voxel split at the first adapt step, subdivision down to 0.5 px;
-///  - enclosed scenes without background (the procedural room): T_inside 0.01, SH capped at 1;
+///    concentration 0.1, every splittable voxel split at the first adapt step, init level 5 for
+///    runs shorter than 20k iterations, subdivision down to 0.5 px;
+///  - enclosed scenes without background (the procedural room): init level 5, SH capped at 1, no
+///    distortion regularizer (it lowered held-out PSNR there, see docs/benchmarks.md);
 ///  - unbounded captures: background shells, T_inside 0.01.
-/// Learning rates grow for runs shorter than 20k iterations (see trainer.h).
+/// Learning rates grow for runs shorter than 20k iterations: x sqrt(20000 / iterations), at most x2.
 TrainOptions default_train_options(const Dataset& dataset, int iterations);
 
 }  // namespace langsvr

@@ -12,7 +12,7 @@
 ///    all training views is below a threshold rising linearly 1e-4 -> 0.05 (until 90%), then
 ///    subdivide the top 5% by accumulated |dL/dalpha * alpha| among voxels whose children would
 ///    still cover more than `subdivide_min_pixels` pixels in some view (until 75%, at most
-///    `max_voxels`); Adam moments are reset after each change (as SVRaster does);
+///    `max_voxels`); Adam moments and the priority are reset at every adapt step (as SVRaster does);
 ///  - SH degree starts at `sh_degree_start` and grows by one every `adapt_every` iterations.
 #pragma once
 
@@ -55,7 +55,7 @@ struct TrainOptions {
     double prune_threshold_start = 1e-4, prune_threshold_end = 0.05;
     double subdivide_fraction = 0.05;
     double subdivide_min_pixels = 1.0;  ///< children must cover more pixels than this in some view
-    bool subdivide_all_first = false;   ///< split every voxel at the first adapt step (synthetic)
+    bool subdivide_all_first = false;   ///< at the first adapt step split every voxel that may be split (size, max_voxels)
     size_t max_voxels = 10'000'000;
     int sh_degree_start = 3;
     int sh_degree_max = 3;         ///< cap (view-independent scenes need 0 or 1; fewer parameters to overfit)
@@ -107,7 +107,8 @@ public:
     /// Writes a checkpoint (scene + TrainState) atomically.
     void save_checkpoint(const std::string& path) const;
     /// Restores a checkpoint written by save_checkpoint for the same dataset and options.
-    /// Throws Error(format_error) naming the file if it is corrupt or does not match.
+    /// Throws Error(format_error) naming the file if it is corrupt, Error(invalid_argument) if it
+    /// was written for another dataset or other options.
     void load_checkpoint(const std::string& path);
 
 private:

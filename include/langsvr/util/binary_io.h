@@ -1,6 +1,6 @@
 // SPDX-License-Identifier: Apache-2.0
 /// @file binary_io.h
-/// @brief Little-endian binary buffers: an appending writer and a bounds-checked reader whose
+/// @brief Binary buffers in host byte order (little-endian on every supported platform): an appending writer and a bounds-checked reader whose
 /// every failure is an Error naming the file, never a crash or an out-of-range read.
 #pragma once
 

@@ -40,9 +40,9 @@ TEST_CASE("unbounded captures keep pixels opaque") {
     CHECK(o.background_levels == -1);  // the trainer picks background shells for unbounded data
 }
 
-TEST_CASE("enclosed scenes without background (the procedural room) keep pixels opaque, SH capped") {
+TEST_CASE("enclosed scenes without background (the procedural room): SH capped, no distortion") {
     const TrainOptions o = default_train_options(langsvr::test::tiny_dataset(), 500);
-    CHECK(o.lambda_t_inside > 0);
+    CHECK(o.lambda_distortion == 0);
     CHECK(o.lambda_t_concentrate == 0);
     CHECK(o.sh_degree_start == 0);
     CHECK(o.sh_degree_max <= 1);
@@ -65,10 +65,13 @@ TEST_CASE("learning rates grow for short runs and equal the base rates at 20000 
         for (int iterations : {10000, 2000, 500, 100, 1}) {
             CAPTURE(iterations);
             const TrainOptions o = default_train_options(d, iterations);
-            CHECK(o.lr_density > previous);
+            CHECK(o.lr_density >= previous);
+            CHECK(o.lr_density <= 2 * base.lr_density);  // capped at 2x
             previous = o.lr_density;
-            CHECK(o.lr_sh0 > base.lr_sh0);
-            CHECK(o.lr_shs > base.lr_shs);
+            if (iterations < 20000) {
+                CHECK(o.lr_sh0 > base.lr_sh0);
+                CHECK(o.lr_shs > base.lr_shs);
+            }
             // All groups scale together.
             CHECK(o.lr_sh0 / base.lr_sh0 == doctest::Approx(o.lr_density / base.lr_density));
             CHECK(o.lr_shs / base.lr_shs == doctest::Approx(o.lr_density / base.lr_density));

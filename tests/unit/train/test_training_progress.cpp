@@ -16,6 +16,11 @@ TEST_CASE("a short run with the default schedule improves training and held-out 
     REQUIRE(data.test.size() == 2);
     TrainOptions o = default_train_options(data, 60);
     o.init_level = 4;
+    // The presets cap the short-run learning-rate boost at 2x (right for 1k-20k iterations);
+    // a 60-iteration run needs larger steps to show progress.
+    o.lr_density *= 8;
+    o.lr_sh0 *= 8;
+    o.lr_shs *= 8;
     o.log_every = 1;
     Trainer t(data, o);
     const EvalResult train0 = evaluate_views(t.scene(), data.train, t.render_settings());
