@@ -212,15 +212,23 @@ inline void print_table(const std::vector<std::pair<std::string, std::string>>& 
     std::fflush(stdout);
 }
 
-/// Render settings stored with a scene (its SH degree and background), as the CLI uses them.
-inline raster::RenderSettings settings_for(const VoxelScene& scene) {
-    raster::RenderSettings s;
-    s.sh_degree = scene.active_sh_degree;
-    if (scene.background >= 0) {
-        s.use_background = true;
-        s.background = {scene.background, scene.background, scene.background};
+/// Runs a bench's body with the shared error handling: exit code 2 for bad arguments, 1 for
+/// other errors, each with a message naming the program.
+template <class Body>
+int run_bench_main(const char* program, const char* usage, int argc, char** argv, Body&& body) {
+    apply_threads_option(argc, argv);
+    try {
+        return body(argc, argv);
+    } catch (const ArgError& e) {
+        fmt::print(stderr, "{}: {}\n\n{}", program, e.what(), usage);
+        return 2;
+    } catch (const Error& e) {
+        fmt::print(stderr, "{}: error: {}\n", program, e.what());
+        return e.status() == Status::invalid_argument ? 2 : 1;
+    } catch (const std::exception& e) {
+        fmt::print(stderr, "{}: error: {}\n", program, e.what());
+        return 1;
     }
-    return s;
 }
 
 inline raster::SceneParams<float> params_of(const VoxelScene& scene) {

@@ -73,7 +73,7 @@ int run(int argc, char** argv) {
                held_out ? "held-out" : "training", cams[0].width, cams[0].height, scale, frames, threads);
     std::fflush(stdout);
 
-    const raster::RenderSettings settings = settings_for(scene);
+    const raster::RenderSettings settings = render_settings_for(scene);
     struct Case {
         const char* key;
         const char* label;
@@ -135,18 +135,4 @@ int run(int argc, char** argv) {
 
 }  // namespace
 
-int main(int argc, char** argv) {
-    apply_threads_option(argc, argv);
-    try {
-        return run(argc, argv);
-    } catch (const ArgError& e) {
-        fmt::print(stderr, "bench_render: {}\n\n{}", e.what(), kUsage);
-        return 2;
-    } catch (const Error& e) {
-        fmt::print(stderr, "bench_render: error: {}\n", e.what());
-        return e.status() == Status::invalid_argument ? 2 : 1;
-    } catch (const std::exception& e) {
-        fmt::print(stderr, "bench_render: error: {}\n", e.what());
-        return 1;
-    }
-}
+int main(int argc, char** argv) { return run_bench_main("bench_render", kUsage, argc, argv, run); }

@@ -195,18 +195,4 @@ int run(int argc, char** argv) {
 
 }  // namespace
 
-int main(int argc, char** argv) {
-    apply_threads_option(argc, argv);
-    try {
-        return run(argc, argv);
-    } catch (const ArgError& e) {
-        fmt::print(stderr, "bench_train: {}\n\n{}", e.what(), kUsage);
-        return 2;
-    } catch (const Error& e) {
-        fmt::print(stderr, "bench_train: error: {}\n", e.what());
-        return e.status() == Status::invalid_argument ? 2 : 1;
-    } catch (const std::exception& e) {
-        fmt::print(stderr, "bench_train: error: {}\n", e.what());
-        return 1;
-    }
-}
+int main(int argc, char** argv) { return run_bench_main("bench_train", kUsage, argc, argv, run); }

@@ -9,6 +9,7 @@
 #include <numeric>
 #include <random>
 
+#include "langsvr/loss/depth_losses.h"
 #include "langsvr/loss/image_losses.h"
 #include "langsvr/loss/metrics.h"
 #include "langsvr/util/parallel.h"
@@ -72,13 +73,22 @@ int Trainer::scaled(double iterations_in_20k) const {
     return std::max(1, int(std::lround(iterations_in_20k * m_options.iterations / 20000.0)));
 }
 
+raster::RenderSettings render_settings_for(const VoxelScene& scene) {
+    raster::RenderSettings s;
+    s.sh_degree = scene.active_sh_degree;
+    if (scene.background >= 0) {
+        s.use_background = true;
+        s.background = {scene.background, scene.background, scene.background};
+    }
+    return s;
+}
+
 raster::RenderSettings Trainer::render_settings() const {
     raster::RenderSettings s = m_options.render;
-    s.sh_degree = m_scene.active_sh_degree;
-    if (m_scene.background >= 0) {
-        s.use_background = true;
-        s.background = {m_scene.background, m_scene.background, m_scene.background};
-    }
+    const raster::RenderSettings own = render_settings_for(m_scene);
+    s.sh_degree = own.sh_degree;
+    s.use_background = own.use_background;
+    s.background = own.background;
     return s;
 }
 
@@ -111,7 +121,10 @@ bool Trainer::step(TrainProgress* progress) {
     raster::RenderResult<float> fwd;
     fwd.keep_hits = true;  // the backward pass follows at once
     const raster::SceneParams<float> params = params_of(m_scene);
-    raster::render_forward(m_scene.grid, params, view.camera, settings, raster::channel_rgb, fwd);
+    const bool use_depth = m_options.lambda_depth_prior > 0 && view.depth_prior.width == view.camera.width &&
+                           view.depth_prior.height == view.camera.height && view.depth_prior.channels == 1;
+    raster::render_forward(m_scene.grid, params, view.camera, settings,
+                           raster::channel_rgb | (use_depth ? raster::channel_depth : 0u), fwd);
 
     // Photometric loss and its gradient.
     const int W = view.camera.width, H = view.camera.height;
@@ -133,11 +146,23 @@ bool Trainer::step(TrainProgress* progress) {
         }
     }
 
+    std::vector<float> dL_ddepth;
+    if (use_depth) {
+        // Pixels with a positive prior count; the loss is invariant to the prior's scale and shift.
+        std::vector<unsigned char> valid(fwd.depth.size());
+        for (size_t p = 0; p < valid.size(); ++p) valid[p] = view.depth_prior.data[p] > 0;
+        dL_ddepth.assign(fwd.depth.size(), 0.0f);
+        total += m_options.lambda_depth_prior *
+                 loss::depth_correlation_loss(fwd.depth.data(), view.depth_prior.data.data(), valid.data(), valid.size(),
+                                              dL_ddepth.data(), m_options.lambda_depth_prior);
+    }
+
     std::vector<float> g_density(m_scene.fields.density.size(), 0.0f), g_sh(m_scene.fields.sh.size(), 0.0f);
     raster::OutputGradients<float> dL;
     dL.rgb = dL_drgb.data();
     dL.transmittance = dL_dT.empty() ? nullptr : dL_dT.data();
     dL.target_rgb = target.data();
+    dL.depth = dL_ddepth.empty() ? nullptr : dL_ddepth.data();
     raster::ParamGradients<float> grads;
     grads.density = g_density.data();
     grads.sh = g_sh.data();

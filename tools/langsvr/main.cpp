@@ -78,16 +78,6 @@ Dataset load_data(const cli::Args& args) {
     return d;
 }
 
-raster::RenderSettings settings_for(const VoxelScene& scene) {
-    raster::RenderSettings s;
-    s.sh_degree = scene.active_sh_degree;
-    if (scene.background >= 0) {
-        s.use_background = true;
-        s.background = {scene.background, scene.background, scene.background};
-    }
-    return s;
-}
-
 void print_eval(const EvalResult& e, const char* split) {
     fmt::print("{} views: {}  PSNR {:.2f} dB  SSIM {:.4f}  ({:.1f} ms per view)\n", split, e.views, e.psnr, e.ssim,
                1000 * e.seconds_per_view);
@@ -154,7 +144,7 @@ int cmd_render(int argc, char** argv) {
     fs::create_directories(out);
     const int only = args.get_int("view", -1);
     if (only >= int(views.size())) throw Error(Status::invalid_argument, fmt::format("--view {} out of range (the {} split has {} views)", only, split, views.size()));
-    const raster::RenderSettings s = settings_for(scene);
+    const raster::RenderSettings s = render_settings_for(scene);
     const raster::SceneParams<float> params{scene.fields.density.data(), scene.fields.sh.data(), scene.fields.feature.data(),
                                             scene.fields.feature_dim, scene.fields.confidence.data()};
     for (size_t i = 0; i < views.size(); ++i) {
@@ -188,7 +178,7 @@ int cmd_eval(int argc, char** argv) {
     const std::string split = args.get("split", "test");
     const std::vector<View>& views = split == "train" ? data.train : data.test;
     if (views.empty()) throw Error(Status::invalid_argument, "the " + split + " split has no views");
-    print_eval(evaluate_views(scene, views, settings_for(scene)), split == "train" ? "training" : "held-out");
+    print_eval(evaluate_views(scene, views, render_settings_for(scene)), split == "train" ? "training" : "held-out");
     return 0;
 }
 

@@ -48,6 +48,9 @@ struct TrainOptions {
     double lambda_distortion = 0.1;   ///< Mip-NeRF 360 distortion (gradient only), from distortion_from
     double distortion_from = 0.5;     ///< fraction of the run
     double lambda_color_concentration = 0.01;  ///< pulls voxel colours towards the pixels they cover
+    /// Weight of the depth-correlation loss 1 - Pearson(rendered depth, prior) on views that carry
+    /// a depth prior (LangSVR's L_d uses 0.01); 0 turns it off.
+    double lambda_depth_prior = 0;
     // Adaptive structure
     int adapt_every = 1000;        ///< in the 20k schedule; scaled
     double prune_until = 0.9;      ///< fraction of the run
@@ -122,6 +125,9 @@ private:
     TrainState m_state;
     std::vector<Camera> m_train_cameras;
 };
+
+/// Render settings a scene carries: its active SH degree and its background.
+raster::RenderSettings render_settings_for(const VoxelScene& scene);
 
 /// Reads only the scene stored in a training checkpoint (for rendering and evaluation).
 VoxelScene read_checkpoint_scene(const std::string& path);
