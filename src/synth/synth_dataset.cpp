@@ -37,6 +37,7 @@ void validate(const SynthOptions& o) {
     if (!(o.depth_prior_noise >= 0) || !std::isfinite(o.depth_prior_noise)) bad("depth_prior_noise must be finite and >= 0");
     if (o.test_every < 0) bad(fmt::format("test_every must be >= 0 (got {})", o.test_every));
     if (!(o.fov_x_degrees > 10 && o.fov_x_degrees < 150)) bad("fov_x_degrees must be in (10, 150)");
+    if (!(o.camera_arc_degrees > 0 && o.camera_arc_degrees <= 360)) bad("camera_arc_degrees must be in (0, 360]");
     if (o.supersample < 1 || o.supersample > 8) bad(fmt::format("supersample {} not in [1, 8]", o.supersample));
 }
 
@@ -290,18 +291,28 @@ std::vector<Camera> make_synth_cameras(const SynthOptions& opt, const Procedural
     const Vec3d focus = scene.focus();
     const double fov = opt.fov_x_degrees * kPi / 180.0;
     std::vector<Camera> cams;
+    const double arc = opt.camera_arc_degrees * kPi / 180.0;
+    const bool full_ring = opt.camera_arc_degrees >= 360.0;
+    int index = 0;
     auto make = [&](double azimuth) {
-        const double radius = rng.uniform(1.3, 1.7), height = rng.uniform(1.2, 1.8);
+        // Alternate a lower and a higher ring on partial arcs: vertical parallax for triangulation.
+        const bool high = (index++ % 2) == 1;
+        const double radius = rng.uniform(1.3, 1.7);
+        const double height = full_ring ? rng.uniform(1.2, 1.8) : (high ? rng.uniform(1.65, 1.9) : rng.uniform(1.1, 1.35));
         const Vec3d target = focus + Vec3d{rng.uniform(-0.15, 0.15), rng.uniform(-0.15, 0.15), rng.uniform(-0.1, 0.1)};
         Vec3d eye{focus.x + radius * std::cos(azimuth), focus.y + radius * std::sin(azimuth), height};
         eye.x = std::clamp(eye.x, -1.8, 1.8);  // stay clear of the walls
         eye.y = std::clamp(eye.y, -1.8, 1.8);
         cams.push_back(Camera::look_at(eye, target, {0, 0, 1}, opt.width, opt.height, fov));
     };
-    for (int i = 0; i < opt.num_views; ++i) make(phase + 2 * kPi * (i + rng.uniform(-0.3, 0.3)) / opt.num_views);
-    // Evaluation views sit between training azimuths where possible (new viewpoints).
-    for (int k = 0; k < opt.num_eval_views; ++k)
-        make(phase + 2 * kPi * (k + 0.5 + rng.uniform(-0.2, 0.2)) / opt.num_eval_views + kPi / std::max(opt.num_views, 1));
+    // A full ring spaces views evenly around; a partial arc spans its ends.
+    const double step = full_ring ? arc / opt.num_views : arc / std::max(1, opt.num_views - 1);
+    for (int i = 0; i < opt.num_views; ++i) make(phase + step * (i + rng.uniform(-0.3, 0.3)));
+    // Evaluation views sit between training azimuths (new viewpoints), inside the arc.
+    for (int k = 0; k < opt.num_eval_views; ++k) {
+        const double f = (k + 0.5 + rng.uniform(-0.2, 0.2)) / std::max(opt.num_eval_views, 1);
+        make(phase + (full_ring ? 2 * kPi * f + kPi / std::max(opt.num_views, 1) : arc * f));
+    }
     return cams;
 }
 

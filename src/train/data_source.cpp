@@ -3,6 +3,8 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
+#include <cmath>
 #include <cstdlib>
 
 #include "langsvr/io/loading.h"
@@ -41,6 +43,12 @@ TrainOptions default_train_options(const Dataset& dataset, int iterations) {
     o.lr_density *= lr_scale;
     o.lr_sh0 *= lr_scale;
     o.lr_shs *= lr_scale;
+    // Capacity follows the data: at most one voxel per 5 observed training pixels (SVRaster's 10M
+    // cap is about that for 100 views at 800x800). More voxels than that fit the training views
+    // but lose held-out quality (docs/benchmarks.md).
+    double pixels = 0;
+    for (const View& v : dataset.train) pixels += double(v.camera.width) * v.camera.height;
+    o.max_voxels = size_t(std::clamp(pixels / 5.0, 1000.0, 10e6));
     if (dataset.unbounded) {
         o.lambda_t_inside = 0.01;
     } else if (dataset.background >= 0) {
@@ -57,6 +65,8 @@ TrainOptions default_train_options(const Dataset& dataset, int iterations) {
         o.sh_degree_max = 1;
         o.init_level = 5;
         o.lambda_distortion = 0;
+        // Pruning up to max weight 0.05 removed weakly seen surface voxels and cost ~4 dB held-out.
+        o.prune_threshold_end = 0.01;
     }
     return o;
 }

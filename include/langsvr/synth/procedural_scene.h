@@ -39,6 +39,11 @@ struct SynthOptions {
     float depth_prior_noise = 0.01f;           ///< std (metres) of per-pixel prior noise
     int test_every = 8;           ///< view i goes to test when i % test_every == 0; 0: no test set
     double fov_x_degrees = 60.0;
+    /// Cameras stand on an arc of this many degrees around the objects (360: a full ring), at
+    /// two alternating heights, like a hand-held capture walking around one side of the room.
+    /// 120 by default: neighbouring views overlap enough for 24 views at 128x128 to pin down the
+    /// geometry (a full ring gave ~23 dB held-out, 120 degrees ~30 dB; docs/benchmarks.md).
+    double camera_arc_degrees = 120.0;
     int supersample = 3;          ///< RGB uses supersample^2 rays per pixel (1: centre ray only)
     bool jitter_layout = true;    ///< move/rotate objects a little (a few cm) with the seed
 };

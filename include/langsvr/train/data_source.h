@@ -27,9 +27,11 @@ Dataset open_dataset(const std::string& spec, const DataSourceOptions& options =
 ///    concentration 0.1, every splittable voxel split at the first adapt step, init level 5 for
 ///    runs shorter than 20k iterations, subdivision down to 0.5 px;
 ///  - enclosed scenes without background (the procedural room): init level 5, SH capped at 1, no
-///    distortion regularizer (it lowered held-out PSNR there, see docs/benchmarks.md);
+///    distortion regularizer and a final prune threshold of 0.01 instead of 0.05 (both lowered
+///    held-out PSNR there, see docs/benchmarks.md);
 ///  - unbounded captures: background shells, T_inside 0.01.
 /// Learning rates grow for runs shorter than 20k iterations: x sqrt(20000 / iterations), at most x2.
+/// The voxel budget is one voxel per 5 observed training pixels (at most 10M).
 TrainOptions default_train_options(const Dataset& dataset, int iterations);
 
 }  // namespace langsvr

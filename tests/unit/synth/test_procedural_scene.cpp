@@ -99,8 +99,8 @@ TEST_CASE("synth: dataset structure, split, bounds and cameras") {
         CHECK(cam.height == 128);
         CHECK(v->image.width == 128);
         CHECK(v->image.channels == 3);
-        CHECK(cam.position.z >= 1.2);
-        CHECK(cam.position.z <= 1.8);
+        CHECK(cam.position.z >= 1.1);  // two rings: 1.1-1.35 m and 1.65-1.9 m
+        CHECK(cam.position.z <= 1.9);
         CHECK(std::abs(cam.position.x) < 1.9);
         CHECK(std::abs(cam.position.y) < 1.9);
         // Inward-facing: the scene centre is near the optical axis.
@@ -528,4 +528,38 @@ TEST_CASE("synth: invalid options are rejected") {
     const auto one = make_synth_scene(o);
     CHECK(one.dataset.train.size() == 1);
     CHECK(one.dataset.test.empty());
+}
+
+TEST_CASE("synth: training cameras span the configured arc at two heights") {
+    for (double arc : {120.0, 360.0}) {
+        CAPTURE(arc);
+        synth::SynthOptions o;
+        o.camera_arc_degrees = arc;
+        const synth::ProceduralScene scene(o.seed, o.jitter_layout);
+        const std::vector<Camera> cams = synth::make_synth_cameras(o, scene);
+        REQUIRE(cams.size() == size_t(o.num_views + o.num_eval_views));
+        // Angular spread around the focus of the training cameras (unwrapped from the first one).
+        const Vec3d f = scene.focus();
+        const double a0 = std::atan2(cams[0].position.y - f.y, cams[0].position.x - f.x);
+        double lo = 0, hi = 0;
+        int low = 0, high = 0;
+        for (int i = 0; i < o.num_views; ++i) {
+            double a = std::atan2(cams[size_t(i)].position.y - f.y, cams[size_t(i)].position.x - f.x) - a0;
+            while (a < -3.14159265358979) a += 2 * 3.14159265358979;
+            while (a > 3.14159265358979) a -= 2 * 3.14159265358979;
+            lo = std::min(lo, a);
+            hi = std::max(hi, a);
+            (cams[size_t(i)].position.z < 1.5 ? low : high) += 1;
+        }
+        if (arc < 360) {
+            CHECK((hi - lo) * 180 / 3.14159265358979 == doctest::Approx(arc).epsilon(0.15));
+            CHECK(low == o.num_views / 2);
+            CHECK(high == o.num_views - o.num_views / 2);
+        } else {
+            CHECK((hi - lo) * 180 / 3.14159265358979 > 300);
+        }
+    }
+    synth::SynthOptions bad;
+    bad.camera_arc_degrees = 0;
+    CHECK_THROWS_AS(synth::make_synth_scene(bad), langsvr::Error);
 }

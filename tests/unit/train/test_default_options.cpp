@@ -2,6 +2,7 @@
 // default_train_options: presets per kind of dataset, learning rates per run length.
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <cmath>
 
 #include "langsvr/train/data_source.h"
@@ -86,4 +87,13 @@ TEST_CASE("the defaults pass the trainer's own validation") {
         o.init_level = 2;
         CHECK_NOTHROW(Trainer(langsvr::test::tiny_dataset(), o));
     }
+}
+
+TEST_CASE("the voxel budget is one voxel per 5 observed training pixels") {
+    const Dataset& d = langsvr::test::tiny_dataset();
+    double pixels = 0;
+    for (const View& v : d.train) pixels += double(v.camera.width) * v.camera.height;
+    const TrainOptions o = default_train_options(d, 1000);
+    CHECK(o.max_voxels == size_t(std::max(1000.0, pixels / 5.0)));
+    CHECK(o.max_voxels <= 10'000'000);
 }
