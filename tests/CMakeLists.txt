@@ -33,3 +33,9 @@ if(TARGET langsvr_cli AND TARGET test_cli)
   set_tests_properties(cli PROPERTIES ENVIRONMENT "LANGSVR_CLI=$<TARGET_FILE:langsvr_cli>")
   add_dependencies(test_cli langsvr_cli)
 endif()
+
+# The end-to-end reconstruction test trains for about 3 minutes; pin its thread count so its
+# result is the recorded one (gradient sums are per thread).
+if(TARGET test_acceptance)
+  set_tests_properties(acceptance PROPERTIES ENVIRONMENT "LANGSVR_NUM_THREADS=2")
+endif()
