@@ -58,6 +58,7 @@ TrainOptions default_train_options(const Dataset& dataset, int iterations) {
         o.subdivide_all_first = true;
         o.subdivide_min_pixels = 0.5;
         if (iterations < 20000) o.init_level = 5;  // 32^3 -> 262k after the first split: CPU-sized
+        o.prune_threshold_end = 0.01;  // as for the room: 0.05 pruned weakly seen surface voxels
     } else {
         // An enclosed scene (the procedural room): every ray ends on a surface, colours are
         // view-independent.
