@@ -25,7 +25,7 @@ Dataset open_dataset(const std::string& spec, const DataSourceOptions& options =
 /// Training defaults suited to a dataset and a run length:
 ///  - bounded scenes with a constant background (NeRF-synthetic): SH from degree 0, transmittance
 ///    concentration 0.1, every splittable voxel split at the first adapt step, init level 5 for
-///    runs shorter than 20k iterations, subdivision down to 0.5 px;
+///    runs shorter than 20k iterations, subdivision down to 0.5 px, final prune threshold 0.01;
 ///  - enclosed scenes without background (the procedural room): init level 5, SH capped at 1, no
 ///    distortion regularizer and a final prune threshold of 0.01 instead of 0.05 (both lowered
 ///    held-out PSNR there, see docs/benchmarks.md);
