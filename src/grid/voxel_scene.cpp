@@ -58,12 +58,29 @@ std::vector<float> gather_rows(const std::vector<float>& src, size_t stride, con
     return out;
 }
 
+/// The voxel list a structure change builds: per new voxel its path, level, the old voxel whose
+/// per-voxel values it takes, and its 8 corner densities.
+struct NewVoxels {
+    std::vector<uint64_t> paths;
+    std::vector<uint8_t> levels;
+    std::vector<uint32_t> source;
+    std::vector<float> corner_values;
+
+    void add(uint64_t path, uint8_t level, uint32_t from, const float* corners) {
+        paths.push_back(path);
+        levels.push_back(level);
+        source.push_back(from);
+        corner_values.insert(corner_values.end(), corners, corners + 8);
+    }
+};
+
 /// Rebuilds the grid from per-voxel lists and carries every field along; `source[i]` names the old
 /// voxel the i-th new voxel takes its per-voxel values from, `corner_values` its 8 densities.
-void rebuild_scene(VoxelScene& scene, std::vector<uint64_t> paths, std::vector<uint8_t> levels,
-                   const std::vector<uint32_t>& source, const std::vector<float>& corner_values) {
+void rebuild_scene(VoxelScene& scene, NewVoxels nv) {
+    const std::vector<uint32_t>& source = nv.source;
+    const std::vector<float>& corner_values = nv.corner_values;
     std::vector<uint32_t> order;
-    scene.grid.assign(std::move(paths), std::move(levels), &order);
+    scene.grid.assign(std::move(nv.paths), std::move(nv.levels), &order);
     std::vector<uint32_t> sorted_source(order.size());
     std::vector<float> sorted_corners(order.size() * 8);
     for (size_t n = 0; n < order.size(); ++n) {
@@ -84,25 +101,16 @@ void subdivide_voxels(VoxelScene& scene, const std::vector<uint8_t>& mask) {
     const size_t n = g.num_voxels();
     if (mask.size() != n) throw Error(Status::internal, "subdivide: mask size differs from voxel count");
     const std::vector<float> corner = gather_corner_density(g, scene.fields.density);
-    std::vector<uint64_t> paths;
-    std::vector<uint8_t> levels;
-    std::vector<uint32_t> source;
-    std::vector<float> values;
-    paths.reserve(n);
+    NewVoxels nv;
     for (size_t v = 0; v < n; ++v) {
         const float* gc = &corner[v * 8];
         if (!mask[v] || g.levels[v] >= kMaxLevel) {
-            paths.push_back(g.paths[v]);
-            levels.push_back(g.levels[v]);
-            source.push_back(uint32_t(v));
-            values.insert(values.end(), gc, gc + 8);
+            nv.add(g.paths[v], g.levels[v], uint32_t(v), gc);
             continue;
         }
         const int child_level = g.levels[v] + 1;
         for (uint32_t c = 0; c < 8; ++c) {
-            paths.push_back(g.paths[v] | (uint64_t(c) << (3 * (kMaxLevel - child_level))));
-            levels.push_back(uint8_t(child_level));
-            source.push_back(uint32_t(v));
+            float child[8];
             // Child corner (dx,dy,dz) sits at parent-local ((cx+dx)/2, ...): sample the parent's trilinear field.
             for (uint32_t d = 0; d < 8; ++d) {
                 const double u[3] = {0.5 * (((c >> 2) & 1) + ((d >> 2) & 1)), 0.5 * (((c >> 1) & 1) + ((d >> 1) & 1)),
@@ -113,11 +121,12 @@ void subdivide_voxels(VoxelScene& scene, const std::vector<uint8_t>& mask) {
                                      ((p & 1) ? u[2] : 1 - u[2]);
                     value += w * gc[p];
                 }
-                values.push_back(float(value));
+                child[d] = float(value);
             }
+            nv.add(g.paths[v] | (uint64_t(c) << (3 * (kMaxLevel - child_level))), uint8_t(child_level), uint32_t(v), child);
         }
     }
-    rebuild_scene(scene, std::move(paths), std::move(levels), source, values);
+    rebuild_scene(scene, std::move(nv));
 }
 
 void prune_voxels(VoxelScene& scene, const std::vector<uint8_t>& keep) {
@@ -125,18 +134,10 @@ void prune_voxels(VoxelScene& scene, const std::vector<uint8_t>& keep) {
     const size_t n = g.num_voxels();
     if (keep.size() != n) throw Error(Status::internal, "prune: mask size differs from voxel count");
     const std::vector<float> corner = gather_corner_density(g, scene.fields.density);
-    std::vector<uint64_t> paths;
-    std::vector<uint8_t> levels;
-    std::vector<uint32_t> source;
-    std::vector<float> values;
-    for (size_t v = 0; v < n; ++v) {
-        if (!keep[v]) continue;
-        paths.push_back(g.paths[v]);
-        levels.push_back(g.levels[v]);
-        source.push_back(uint32_t(v));
-        values.insert(values.end(), corner.begin() + ptrdiff_t(v * 8), corner.begin() + ptrdiff_t(v * 8 + 8));
-    }
-    rebuild_scene(scene, std::move(paths), std::move(levels), source, values);
+    NewVoxels nv;
+    for (size_t v = 0; v < n; ++v)
+        if (keep[v]) nv.add(g.paths[v], g.levels[v], uint32_t(v), &corner[v * 8]);
+    rebuild_scene(scene, std::move(nv));
 }
 
 namespace {
