@@ -1,0 +1,39 @@
+// SPDX-License-Identifier: Apache-2.0
+/// @file text_encoder.h
+/// @brief Text queries to embeddings: the interface and the choice of encoder for a scene.
+#pragma once
+
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "langsvr/dataset.h"
+
+namespace langsvr {
+
+class TextEncoder {
+public:
+    virtual ~TextEncoder() = default;
+    /// Unit embedding of `text`, dim() floats. Throws Error on failure.
+    virtual std::vector<float> encode(const std::string& text) const = 0;
+    virtual int dim() const = 0;
+    /// What it is, for messages ("lexicon (not CLIP)", "CLIP ViT-B-16").
+    virtual std::string name() const = 0;
+};
+
+/// Where a caller's own encoder or CLIP weights come from.
+struct TextEncoderSettings {
+    std::string clip_model_path;  ///< safetensors file for scenes trained on CLIP features
+    /// Caller-supplied encoder (e.g. the C ABI's callback), used when the scene names no
+    /// built-in encoder or names CLIP and no model path is set. Writes `dim` floats, returns false on failure.
+    std::function<bool(const std::string& text, float* out, size_t dim)> custom;
+    int custom_dim = 0;
+};
+
+/// The encoder for a scene's text_encoder id: the lexicon encoder for procedural scenes; CLIP
+/// (when a model path is set) or the custom encoder for scenes of CLIP features. Throws
+/// Error(unsupported) saying what to configure when none applies.
+std::unique_ptr<TextEncoder> make_text_encoder(const TextEncoderId& id, const TextEncoderSettings& settings);
+
+}  // namespace langsvr
