@@ -20,26 +20,47 @@ list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake")
 include(LangsvrDependencies)
 include(LangsvrWarnings)
 
-# ---- the library ----------------------------------------------------------------------------
-# One shared library from src/ and capi/. Sources are globbed per module folder so adding a file
-# needs no edit here; CONFIGURE_DEPENDS re-globs on every build.
-file(GLOB_RECURSE LANGSVR_SOURCES CONFIGURE_DEPENDS
-     "${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp" "${CMAKE_CURRENT_SOURCE_DIR}/capi/*.cpp")
-add_library(langsvr SHARED ${LANGSVR_SOURCES})
+# ---- the C++ core ----------------------------------------------------------------------------
+# Everything in src/ as one static library (position-independent). The tools, benchmarks and
+# tests use its C++ API directly; the shared library below wraps it in the C ABI. Sources are
+# globbed per module folder so adding a file needs no edit here; CONFIGURE_DEPENDS re-globs.
+configure_file(cmake/langsvr_version.h.in ${CMAKE_CURRENT_BINARY_DIR}/include/langsvr/langsvr_version.h @ONLY)
+file(GLOB_RECURSE LANGSVR_CORE_SOURCES CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp")
+add_library(langsvr_core STATIC ${LANGSVR_CORE_SOURCES})
+add_library(langsvr::core ALIAS langsvr_core)
+target_include_directories(langsvr_core
+  PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<BUILD_INTERFACE:${CMAKE_CURRENT_BINARY_DIR}/include>
+  PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
+target_link_libraries(langsvr_core
+  PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json
+  PRIVATE fmt::fmt OpenEXR::OpenEXR langsvr_stb Threads::Threads)
+set_target_properties(langsvr_core PROPERTIES
+  POSITION_INDEPENDENT_CODE ON CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
+langsvr_set_warnings(langsvr_core)
+
+# ---- the shared library: the stable C ABI ---------------------------------------------------
+# liblangsvr.so = capi/ over the core; a version script exports langsvr_* only.
+file(GLOB LANGSVR_CAPI_SOURCES CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/capi/*.cpp")
+add_library(langsvr SHARED ${LANGSVR_CAPI_SOURCES})
 add_library(langsvr::langsvr ALIAS langsvr)
 target_include_directories(langsvr
-  PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:include>
-  PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
-target_link_libraries(langsvr
-  PUBLIC Eigen3::Eigen
-  PRIVATE fmt::fmt nlohmann_json::nlohmann_json OpenEXR::OpenEXR langsvr_stb Threads::Threads)
+  PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<BUILD_INTERFACE:${CMAKE_CURRENT_BINARY_DIR}/include>
+         $<INSTALL_INTERFACE:include>)
+target_link_libraries(langsvr PRIVATE langsvr_core)
+# capi/ formats messages with fmt: its headers only (the library itself comes with langsvr_core),
+# so the exported target names no fmt dependency.
+target_include_directories(langsvr PRIVATE $<TARGET_PROPERTY:fmt::fmt,INTERFACE_INCLUDE_DIRECTORIES>)
+target_compile_definitions(langsvr PRIVATE $<TARGET_PROPERTY:fmt::fmt,INTERFACE_COMPILE_DEFINITIONS>)
+target_compile_definitions(langsvr PRIVATE LANGSVR_BUILDING_LIBRARY)
+target_link_options(langsvr PRIVATE "LINKER:--version-script=${CMAKE_CURRENT_SOURCE_DIR}/capi/langsvr.map" "LINKER:--no-undefined")
 set_target_properties(langsvr PROPERTIES
   VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR}.${PROJECT_VERSION_MINOR}
-  POSITION_INDEPENDENT_CODE ON)
+  C_VISIBILITY_PRESET hidden CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON
+  LINK_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/capi/langsvr.map)
 langsvr_set_warnings(langsvr)
 
-if(LANGSVR_BUILD_TOOLS)
-  add_subdirectory(tools)
+if(LANGSVR_BUILD_TOOLS OR LANGSVR_BUILD_BENCH)
+  add_subdirectory(tools)  # the bench programs share its argument parser
 endif()
 if(LANGSVR_BUILD_BENCH)
   add_subdirectory(bench)
@@ -51,3 +72,4 @@ if(LANGSVR_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
 endif()
+include(LangsvrInstall)

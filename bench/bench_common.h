@@ -1,5 +1,5 @@
 // SPDX-License-Identifier: Apache-2.0
-// Shared pieces of the bench/ programs: argument parsing, machine and build facts, render
+// Shared pieces of the bench/ programs: machine and build facts, render
 // timing, the Markdown table and atomic JSON output. Header-only; each program includes it once.
 #pragma once
 
@@ -23,9 +23,11 @@
 #include <utility>
 #include <vector>
 
+#include "cli_args.h"
 #include "langsvr/common.h"
 #include "langsvr/grid/voxel_scene.h"
 #include "langsvr/render/rasterizer.h"
+#include "langsvr/render/scene_render.h"
 
 #ifndef LANGSVR_GIT_COMMIT
 #define LANGSVR_GIT_COMMIT "unknown"
@@ -34,80 +36,6 @@
 namespace langsvr::bench {
 
 using Clock = std::chrono::steady_clock;
-
-/// Bad command-line usage: reported with the usage text and exit code 2.
-struct ArgError : std::runtime_error {
-    using std::runtime_error::runtime_error;
-};
-
-/// "--name value" options and "--flag" switches; anything else is an ArgError.
-class Args {
-public:
-    Args(int argc, char** argv, const std::set<std::string>& values, const std::set<std::string>& flags) {
-        for (int i = 1; i < argc; ++i) {
-            const std::string a = argv[i];
-            if (a == "--help" || a == "-h") {
-                m_help = true;
-                continue;
-            }
-            if (a.rfind("--", 0) != 0) throw ArgError("unexpected argument '" + a + "'");
-            const std::string name = a.substr(2);
-            if (flags.count(name)) {
-                m_flags.insert(name);
-            } else if (values.count(name)) {
-                if (i + 1 >= argc) throw ArgError("option " + a + " needs a value");
-                m_values[name] = argv[++i];
-            } else {
-                throw ArgError("unknown option " + a);
-            }
-        }
-    }
-    bool help() const { return m_help; }
-    bool has(const std::string& name) const { return m_values.count(name) != 0; }
-    bool flag(const std::string& name) const { return m_flags.count(name) != 0; }
-    std::string get(const std::string& name, const std::string& fallback = "") const {
-        auto it = m_values.find(name);
-        return it == m_values.end() ? fallback : it->second;
-    }
-    std::string require(const std::string& name) const {
-        auto it = m_values.find(name);
-        if (it == m_values.end()) throw ArgError("missing required option --" + name);
-        return it->second;
-    }
-    /// An integer in [min, max].
-    long long get_int(const std::string& name, long long fallback, long long min = 0, long long max = 2147483647LL) const {
-        auto it = m_values.find(name);
-        if (it == m_values.end()) return fallback;
-        char* end = nullptr;
-        errno = 0;
-        const long long v = std::strtoll(it->second.c_str(), &end, 10);
-        if (errno || end == it->second.c_str() || *end)
-            throw ArgError("option --" + name + " expects an integer, got '" + it->second + "'");
-        if (v < min || v > max) throw ArgError(fmt::format("option --{} must be in [{}, {}], got {}", name, min, max, v));
-        return v;
-    }
-    /// A finite number > 0.
-    double get_positive(const std::string& name, double fallback) const {
-        auto it = m_values.find(name);
-        if (it == m_values.end()) return fallback;
-        char* end = nullptr;
-        const double v = std::strtod(it->second.c_str(), &end);
-        if (end == it->second.c_str() || *end || !std::isfinite(v) || v <= 0)
-            throw ArgError("option --" + name + " expects a positive number, got '" + it->second + "'");
-        return v;
-    }
-
-private:
-    std::map<std::string, std::string> m_values;
-    std::set<std::string> m_flags;
-    bool m_help = false;
-};
-
-/// Sets LANGSVR_NUM_THREADS from "--threads N" before the library reads it (it is read once).
-inline void apply_threads_option(int argc, char** argv) {
-    for (int i = 1; i + 1 < argc; ++i)
-        if (std::string(argv[i]) == "--threads") setenv("LANGSVR_NUM_THREADS", argv[i + 1], 1);
-}
 
 /// The command line, arguments with spaces or quotes single-quoted as a shell would need.
 inline std::string command_line(int argc, char** argv) {
@@ -216,10 +144,10 @@ inline void print_table(const std::vector<std::pair<std::string, std::string>>& 
 /// other errors, each with a message naming the program.
 template <class Body>
 int run_bench_main(const char* program, const char* usage, int argc, char** argv, Body&& body) {
-    apply_threads_option(argc, argv);
+    cli::apply_threads_option(argc, argv);
     try {
         return body(argc, argv);
-    } catch (const ArgError& e) {
+    } catch (const cli::UsageError& e) {
         fmt::print(stderr, "{}: {}\n\n{}", program, e.what(), usage);
         return 2;
     } catch (const Error& e) {
@@ -229,11 +157,6 @@ int run_bench_main(const char* program, const char* usage, int argc, char** argv
         fmt::print(stderr, "{}: error: {}\n", program, e.what());
         return 1;
     }
-}
-
-inline raster::SceneParams<float> params_of(const VoxelScene& scene) {
-    return {scene.fields.density.data(), scene.fields.sh.data(), scene.fields.feature.data(), scene.fields.feature_dim,
-            scene.fields.confidence.data()};
 }
 
 struct RenderTiming {

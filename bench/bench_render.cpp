@@ -36,7 +36,7 @@ usage: bench_render --scene FILE --data SPEC [options]
 )";
 
 int run(int argc, char** argv) {
-    const Args args(argc, argv, {"scene", "data", "views", "scale", "max-width", "downscale", "threads", "json"}, {"no-undistort"});
+    const cli::Args args(argc, argv, 1, {.values = {"scene", "data", "views", "scale", "max-width", "downscale", "threads", "json"}, .flags = {"no-undistort"}});
     if (args.help()) {
         std::fputs(kUsage, stdout);
         return 0;
@@ -48,7 +48,7 @@ int run(int argc, char** argv) {
     dso.files.max_width = int(args.get_int("max-width", 0, 0));
     dso.files.undistort = !args.flag("no-undistort");
     const int frames = int(args.get_int("views", 10, 1));
-    const double scale = args.get_positive("scale", 1.0);
+    const double scale = args.get_double("scale", 1.0, true);
     const std::string json_path = args.get("json", "bench_render.json");
     args.get_int("threads", 0, 1);  // validated; applied before parsing
     const int threads = num_threads();

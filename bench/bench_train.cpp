@@ -14,6 +14,7 @@
 #include "langsvr/image.h"
 #include "langsvr/render/rasterizer.h"
 #include "langsvr/train/data_source.h"
+#include "langsvr/train/train_options_io.h"
 #include "langsvr/train/trainer.h"
 #include "langsvr/util/parallel.h"
 
@@ -33,6 +34,10 @@ usage: bench_train --data SPEC [options]
   --downscale N      integer image downscale
   --no-undistort     ignore lens distortion instead of undistorting at load
   --seed S           training seed (default 1)
+  --set NAME=VALUE   override one training option of the preset (repeatable; names as in
+                     the JSON's "options", e.g. --set lr_density=0.05)
+  --eval-every N     also evaluate the held-out views every N iterations (not counted in the
+                     training time; the curve goes to the JSON)
   --threads N        CPU threads (sets LANGSVR_NUM_THREADS)
   --render-views N   frames timed per channel set, over held-out views (default 10)
   --out DIR          also write held-out renders DIR/test_NNN.png next to DIR/test_NNN_gt.png
@@ -46,8 +51,11 @@ int preset_iterations(const Dataset&) { return 2000; }
 std::string fmt_ms(double ms) { return fmt::format("{:.1f}", ms); }
 
 int run(int argc, char** argv) {
-    const Args args(argc, argv, {"data", "iterations", "max-width", "downscale", "json", "threads", "seed", "render-views", "out"},
-                    {"no-undistort"});
+    const cli::Args args(argc, argv, 1,
+                         {.values = {"data", "iterations", "max-width", "downscale", "json", "threads", "seed", "render-views", "out",
+                                     "eval-every"},
+                          .flags = {"no-undistort"},
+                          .repeated = {"set"}});
     if (args.help()) {
         std::fputs(kUsage, stdout);
         return 0;
@@ -85,6 +93,8 @@ int run(int argc, char** argv) {
     TrainOptions o = default_train_options(data, iterations);
     o.seed = seed;
     o.log_every = std::max(1, iterations / 50);
+    for (const std::string& assignment : args.get_all("set")) set_train_option(o, assignment);
+    const int eval_every = int(args.get_int("eval-every", 0, 0));
 
     const auto init_start = Clock::now();
     Trainer trainer(data, o);
@@ -94,13 +104,26 @@ int run(int argc, char** argv) {
     std::fflush(stdout);
 
     const auto train_start = Clock::now();
-    trainer.run([](const TrainProgress& p) {
-        fmt::print("iter {:6d}/{}  loss {:.5f}  psnr {:5.2f}  voxels {:8d}  elapsed {:6.1f}s  eta {:6.1f}s{}\n", p.iteration,
-                   p.total, p.loss, p.psnr, p.voxels, p.elapsed_seconds, p.eta_seconds, p.event.empty() ? "" : "  " + p.event);
-        std::fflush(stdout);
-        return true;
-    });
-    const double train_seconds = std::chrono::duration<double>(Clock::now() - train_start).count();
+    double curve_seconds = 0;  // held-out evaluation during the run, not training time
+    nlohmann::json curve = nlohmann::json::array();
+    TrainProgress p;
+    while (trainer.step(&p)) {
+        if (!p.event.empty() || p.iteration % o.log_every == 0 || p.iteration == iterations) {
+            fmt::print("iter {:6d}/{}  loss {:.5f}  psnr {:5.2f}  voxels {:8d}  elapsed {:6.1f}s  eta {:6.1f}s{}\n", p.iteration,
+                       p.total, p.loss, p.psnr, p.voxels, p.elapsed_seconds, p.eta_seconds, p.event.empty() ? "" : "  " + p.event);
+            std::fflush(stdout);
+        }
+        if (eval_every > 0 && p.iteration % eval_every == 0 && p.iteration < iterations && !data.test.empty()) {
+            const auto eval_start = Clock::now();
+            const EvalResult mid = evaluate_views(trainer.scene(), data.test, trainer.render_settings());
+            curve_seconds += std::chrono::duration<double>(Clock::now() - eval_start).count();
+            curve.push_back({{"iteration", p.iteration}, {"psnr", mid.psnr}, {"ssim", mid.ssim}, {"voxels", p.voxels},
+                             {"train_seconds", p.elapsed_seconds}});
+            fmt::print("  held-out at {}: PSNR {:.2f} dB  SSIM {:.4f}\n", p.iteration, mid.psnr, mid.ssim);
+            std::fflush(stdout);
+        }
+    }
+    const double train_seconds = std::chrono::duration<double>(Clock::now() - train_start).count() - curve_seconds;
 
     const VoxelScene& scene = trainer.scene();
     const raster::RenderSettings settings = trainer.render_settings();
@@ -155,6 +178,8 @@ int run(int argc, char** argv) {
         {"train_seconds", train_seconds},
         {"seconds_per_iteration", train_seconds / iterations},
         {"eval", eval},
+        {"eval_curve", curve},
+        {"options", train_options_to_json(o)},
         {"psnr", data.test.empty() ? nlohmann::json(nullptr) : nlohmann::json(e.psnr)},
         {"ssim", data.test.empty() ? nlohmann::json(nullptr) : nlohmann::json(e.ssim)},
         {"initial_voxels", initial_voxels},

@@ -6,7 +6,7 @@
 set(LANGSVR_SHARED_DIR "${CMAKE_SOURCE_DIR}/../shared" CACHE PATH "The project's shared/ folder")
 
 add_library(langsvr_test_support STATIC support/test_main.cpp support/test_support.cpp)
-target_link_libraries(langsvr_test_support PUBLIC langsvr doctest::doctest fmt::fmt)
+target_link_libraries(langsvr_test_support PUBLIC langsvr_core doctest::doctest fmt::fmt)
 target_include_directories(langsvr_test_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/support
                            ${CMAKE_SOURCE_DIR}/src)
 target_compile_definitions(langsvr_test_support PUBLIC
@@ -38,4 +38,17 @@ endif()
 # result is the recorded one (gradient sums are per thread).
 if(TARGET test_acceptance)
   set_tests_properties(acceptance PROPERTIES ENVIRONMENT "LANGSVR_NUM_THREADS=2")
+endif()
+
+# The C ABI from C (tests/capi) and the installed package from outside (tests/package).
+add_subdirectory(capi)
+add_subdirectory(package)
+
+# The Python binding's tests, over the shared library just built. They need Debian's python3 and
+# python3-numpy (scripts/setup.sh installs them); without NumPy every case is skipped.
+find_program(LANGSVR_SYSTEM_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
+if(LANGSVR_SYSTEM_PYTHON)
+  add_test(NAME python
+           COMMAND ${LANGSVR_SYSTEM_PYTHON} -m unittest discover -s ${CMAKE_SOURCE_DIR}/bindings/python/tests -v)
+  set_tests_properties(python PROPERTIES ENVIRONMENT "LANGSVR_LIBRARY=$<TARGET_FILE:langsvr>" TIMEOUT 600)
 endif()

@@ -26,6 +26,8 @@ enum class Status : int {
     out_of_memory = 5,     ///< a budget or an allocation failed
     cancelled = 6,         ///< a progress callback asked to stop
     internal = 7,          ///< a bug: an invariant did not hold
+    version_mismatch = 8,  ///< a file or struct of another major version
+    not_found = 9,         ///< a named thing (section, camera, option) does not exist
 };
 
 /// The one exception type the C++ API throws. Messages name the file and the problem.

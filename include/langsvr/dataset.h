@@ -40,6 +40,14 @@ struct SceneBounds {
     double radius = 1.0;
 };
 
+/// Which text encoder maps queries into the space of a dataset's language features.
+struct TextEncoderId {
+    std::string kind;        ///< "lexicon" (the procedural scene's, not CLIP), "clip", or "" (none)
+    std::string model;       ///< e.g. "ViT-B-16/laion2b_s34b_b88k" for CLIP
+    int dim = 0;             ///< output width (512)
+    uint64_t salt = 0;       ///< lexicon salt
+};
+
 struct Dataset {
     std::string source;            ///< path or "synth:<seed>" for messages
     std::vector<View> train;
@@ -47,6 +55,7 @@ struct Dataset {
     SceneBounds bounds;            ///< suggested main region
     bool unbounded = false;        ///< true for real captures with background (adds shells)
     float background = -1.0f;      ///< constant background value (1 white, 0 black), <0: none
+    TextEncoderId text_encoder;    ///< what produced the views' language features (if any)
 };
 
 /// Options for loading datasets from disk.

@@ -45,6 +45,12 @@ Image8 to_image8(const ImageF& image);
 ImageF to_image_float(const Image8& image);
 /// Area-averaging resize (box filter), for downscaling training images.
 Image8 resize_area(const Image8& image, int new_width, int new_height);
+/// A one-channel map as a false-colour RGB image (dark blue -> cyan -> yellow -> red) for
+/// values in [lo, hi] (clamped): relevancy, confidence, depth.
+Image8 colorize(const ImageF& values, float lo, float hi);
+/// `heat` (one channel, [0,1]) colorized and blended over `base` (RGB) with opacity
+/// `max_opacity * heat`, so low values leave the photo visible.
+Image8 overlay_heat(const Image8& base, const ImageF& heat, float max_opacity = 0.7f);
 /// Composites RGBA onto a constant background colour; returns RGB.
 Image8 composite_rgba(const Image8& rgba, float background);
 

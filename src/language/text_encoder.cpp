@@ -63,10 +63,10 @@ std::unique_ptr<TextEncoder> make_text_encoder(const TextEncoderId& id, const Te
                         fmt::format("this scene's features are CLIP {} embeddings: set a CLIP text model path "
                                     "(langsvr_context_options.clip_model_path, or --clip-model) or a text encoder callback",
                                     id.model.empty() ? std::string("ViT-B-16") : id.model));
-        throw Error(Status::unsupported, "the native CLIP text encoder is not built yet: use a text encoder callback or query by embedding");
+        throw Error(Status::unsupported, "the native CLIP text encoder is not built yet: pass a text encoder callback (langsvr_context_options.encode_text)");
     }
     throw Error(Status::unsupported,
-                "this scene names no text encoder: pass a text encoder callback (langsvr_context_options.encode_text) or query by embedding");
+                "this scene names no text encoder: pass a text encoder callback (langsvr_context_options.encode_text)");
 }
 
 }  // namespace langsvr

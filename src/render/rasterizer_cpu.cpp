@@ -372,6 +372,7 @@ void render_backward(const Grid& grid, const SceneParams<T>& params, const Camer
     const bool g_rgb = (ch & channel_rgb) && dL.rgb, g_depth = (ch & channel_depth) && dL.depth,
                g_normal = (ch & channel_normal) && dL.normal, g_feat = (ch & channel_feature) && dL.feature,
                g_conf = (ch & channel_confidence) && dL.confidence, g_trans = dL.transmittance != nullptr;
+    const bool language_geometry = s.language_moves_geometry;
 
     // Per-thread accumulators, one fixed tile subset per thread (deterministic sums).
     struct Accumulator {
@@ -465,14 +466,14 @@ void render_backward(const Grid& grid, const SceneParams<T>& params, const Camer
                         const T* f = params.feature + size_t(v) * k;
                         T* af = &a.feature[size_t(v) * k];
                         for (int j = 0; j < k; ++j) {
-                            dL_dalpha_over_T += gf[j] * (f[j] - R_feat[j]);
+                            if (language_geometry) dL_dalpha_over_T += gf[j] * (f[j] - R_feat[j]);
                             af[j] += gf[j] * w;
                             R_feat[j] = h.alpha * f[j] + (T(1) - h.alpha) * R_feat[j];
                         }
                     }
                     if (g_conf) {
                         const T cv = params.confidence[v];
-                        dL_dalpha_over_T += gc * (cv - R_conf);
+                        if (language_geometry) dL_dalpha_over_T += gc * (cv - R_conf);
                         a.confidence[v] += gc * w;
                         R_conf = h.alpha * cv + (T(1) - h.alpha) * R_conf;
                     }

@@ -27,6 +27,8 @@ void validate(const SynthOptions& o) {
     auto bad = [](const std::string& m) { throw Error(Status::invalid_argument, "make_synth_scene: " + m); };
     if (o.num_views < 1) bad(fmt::format("num_views must be >= 1 (got {})", o.num_views));
     if (o.num_eval_views < 0) bad(fmt::format("num_eval_views must be >= 0 (got {})", o.num_eval_views));
+    if (o.eval_width < 0 || o.eval_height < 0 || o.eval_width > 8192 || o.eval_height > 8192)
+        bad(fmt::format("evaluation view size {}x{} not in [0, 8192]", o.eval_width, o.eval_height));
     if (o.width < 8 || o.height < 8 || o.width > 8192 || o.height > 8192)
         bad(fmt::format("image size {}x{} not in [8, 8192]", o.width, o.height));
     if (o.geometry_feature_dim < 0 || o.geometry_feature_dim > 1024)
@@ -294,6 +296,7 @@ std::vector<Camera> make_synth_cameras(const SynthOptions& opt, const Procedural
     const double arc = opt.camera_arc_degrees * kPi / 180.0;
     const bool full_ring = opt.camera_arc_degrees >= 360.0;
     int index = 0;
+    int image_width = opt.width, image_height = opt.height;
     auto make = [&](double azimuth) {
         // Alternate a lower and a higher ring on partial arcs: vertical parallax for triangulation.
         const bool high = (index++ % 2) == 1;
@@ -303,12 +306,14 @@ std::vector<Camera> make_synth_cameras(const SynthOptions& opt, const Procedural
         Vec3d eye{focus.x + radius * std::cos(azimuth), focus.y + radius * std::sin(azimuth), height};
         eye.x = std::clamp(eye.x, -1.8, 1.8);  // stay clear of the walls
         eye.y = std::clamp(eye.y, -1.8, 1.8);
-        cams.push_back(Camera::look_at(eye, target, {0, 0, 1}, opt.width, opt.height, fov));
+        cams.push_back(Camera::look_at(eye, target, {0, 0, 1}, image_width, image_height, fov));
     };
     // A full ring spaces views evenly around; a partial arc spans its ends.
     const double step = full_ring ? arc / opt.num_views : arc / std::max(1, opt.num_views - 1);
     for (int i = 0; i < opt.num_views; ++i) make(phase + step * (i + rng.uniform(-0.3, 0.3)));
     // Evaluation views sit between training azimuths (new viewpoints), inside the arc.
+    if (opt.eval_width > 0) image_width = opt.eval_width;
+    if (opt.eval_height > 0) image_height = opt.eval_height;
     for (int k = 0; k < opt.num_eval_views; ++k) {
         const double f = (k + 0.5 + rng.uniform(-0.2, 0.2)) / std::max(opt.num_eval_views, 1);
         make(phase + (full_ring ? 2 * kPi * f + kPi / std::max(opt.num_views, 1) : arc * f));
@@ -338,6 +343,7 @@ SynthScene make_synth_scene(const SynthOptions& opt) {
     out.dataset.bounds = scene.bounds();
     out.dataset.unbounded = false;
     out.dataset.background = -1.0f;
+    out.dataset.text_encoder = {"lexicon", "", 512, 0};  // the encoder the language rows come from
 
     // Views are built concurrently, each from its own seeded streams, rendering single-threaded
     // inside: the result does not depend on the thread count or the scheduling.

@@ -17,7 +17,7 @@ namespace {
 
 constexpr char kMagic[9] = "LSVRCKPT";
 constexpr char kTrailer[9] = "LSVREND!";
-constexpr uint32_t kVersion = 1;
+constexpr uint32_t kVersion = 2;  // 2: Adam states of the feature and confidence fields
 
 /// Identifies the dataset and the options that shape the run, so a checkpoint is never
 /// resumed against other data.
@@ -47,6 +47,8 @@ uint64_t fingerprint(const Dataset& d, const TrainOptions& o) {
     mix(uint64_t(o.iterations));
     mix(o.seed);
     mix(uint64_t(o.init_level));
+    mix(uint64_t(o.feature_dim));
+    for (char c : o.language_levels) mix(uint64_t(uint8_t(c)));
     return h;
 }
 
@@ -148,6 +150,8 @@ void Trainer::save_checkpoint(const std::string& path) const {
     put_adam(w, m_state.density);
     put_adam(w, m_state.sh0);
     put_adam(w, m_state.shs);
+    put_adam(w, m_state.feature);
+    put_adam(w, m_state.confidence);
     w.put_vector(m_state.priority);
     w.put<double>(m_state.elapsed_seconds);
     for (int i = 0; i < 8; ++i) w.put<char>(kTrailer[i]);
@@ -167,6 +171,8 @@ void Trainer::load_checkpoint(const std::string& path) {
     st.density = get_adam(r);
     st.sh0 = get_adam(r);
     st.shs = get_adam(r);
+    st.feature = get_adam(r);
+    st.confidence = get_adam(r);
     st.priority = r.get_vector<double>("priority");
     st.elapsed_seconds = r.get<double>("elapsed");
     char trailer[8];

@@ -49,6 +49,10 @@ TrainOptions default_train_options(const Dataset& dataset, int iterations) {
     double pixels = 0;
     for (const View& v : dataset.train) pixels += double(v.camera.width) * v.camera.height;
     o.max_voxels = size_t(std::clamp(pixels / 5.0, 1000.0, 10e6));
+    // Language features on every training view: distil them (LangSVR's k = 32 latent).
+    const bool has_language = !dataset.train.empty() &&
+                              std::all_of(dataset.train.begin(), dataset.train.end(), [](const View& v) { return v.language.has_value(); });
+    if (has_language) o.feature_dim = kDefaultFeatureDim;
     if (dataset.unbounded) {
         o.lambda_t_inside = 0.01;
     } else if (dataset.background >= 0) {

@@ -11,8 +11,12 @@
 
 #include "langsvr/loss/depth_losses.h"
 #include "langsvr/loss/image_losses.h"
+#include "langsvr/loss/language_losses.h"
 #include "langsvr/loss/metrics.h"
+#include "langsvr/query/scene_query.h"
+#include "langsvr/train/train_options_io.h"
 #include "langsvr/util/parallel.h"
+#include "langsvr/langsvr_version.h"
 
 namespace langsvr {
 
@@ -26,11 +30,6 @@ std::vector<float> to_float_rgb(const Image8& image) {
     return out;
 }
 
-raster::SceneParams<float> params_of(const VoxelScene& scene) {
-    return {scene.fields.density.data(), scene.fields.sh.data(), scene.fields.feature.data(), scene.fields.feature_dim,
-            scene.fields.confidence.data()};
-}
-
 void validate_options(const TrainOptions& o) {
     auto bad = [](const std::string& what) { throw Error(Status::invalid_argument, "training options: " + what); };
     if (o.iterations < 1) bad(fmt::format("iterations must be >= 1 (got {})", o.iterations));
@@ -40,8 +39,27 @@ void validate_options(const TrainOptions& o) {
     if (o.sh_degree_max < o.sh_degree_start || o.sh_degree_max > 3) bad("sh_degree_max out of range sh_degree_start..3");
     if (!(o.subdivide_fraction >= 0 && o.subdivide_fraction <= 1)) bad("subdivide_fraction must be in [0, 1]");
     if (o.max_voxels < 1 || o.max_voxels >= (size_t(1) << 29)) bad("max_voxels must be in [1, 2^29)");
-    for (double lr : {o.lr_density, o.lr_sh0, o.lr_shs})
+    if (o.feature_dim < 0 || o.feature_dim > 512) bad(fmt::format("feature_dim {} out of range 0..512", o.feature_dim));
+    for (double lr : {o.lr_density, o.lr_sh0, o.lr_shs, o.lr_feature, o.lr_confidence})
         if (!(lr >= 0) || !std::isfinite(lr)) bad("learning rates must be finite and >= 0");
+}
+
+/// "s,m,l" -> {1, 2, 3} in the given order, no repeats.
+std::vector<int> parse_language_levels(const std::string& text) {
+    std::vector<int> levels;
+    size_t pos = 0;
+    while (pos <= text.size()) {
+        const size_t comma = text.find(',', pos);
+        const std::string name = text.substr(pos, comma == std::string::npos ? std::string::npos : comma - pos);
+        const int level = name == "s" ? 1 : name == "m" ? 2 : name == "l" ? 3 : 0;
+        if (level == 0 || std::find(levels.begin(), levels.end(), level) != levels.end())
+            throw Error(Status::invalid_argument,
+                        fmt::format("training options: language_levels '{}' must list distinct levels among s, m, l", text));
+        levels.push_back(level);
+        if (comma == std::string::npos) break;
+        pos = comma + 1;
+    }
+    return levels;
 }
 
 }  // namespace
@@ -61,7 +79,8 @@ Trainer::Trainer(const Dataset& dataset, const TrainOptions& options) : m_datase
     GridInitOptions init;
     init.init_level = options.init_level;
     init.background_levels = options.background_levels >= 0 ? options.background_levels : (dataset.unbounded ? 5 : 0);
-    init.feature_dim = options.feature_dim;
+    setup_language();
+    init.feature_dim = m_language ? options.feature_dim * int(m_language->levels.size()) : options.feature_dim;
     m_scene = initialize_scene(bounds, m_train_cameras, init);
     m_scene.background = dataset.background;
     m_scene.active_sh_degree = options.sh_degree_start;
@@ -69,18 +88,99 @@ Trainer::Trainer(const Dataset& dataset, const TrainOptions& options) : m_datase
     m_state.priority.assign(m_scene.num_voxels(), 0.0);
 }
 
-int Trainer::scaled(double iterations_in_20k) const {
-    return std::max(1, int(std::lround(iterations_in_20k * m_options.iterations / 20000.0)));
+void Trainer::setup_language() {
+    if (m_options.feature_dim == 0) return;
+    const std::vector<int> levels = parse_language_levels(m_options.language_levels);
+    // Every training view must carry features for the run to distill them (a partial set would
+    // silently bias the field towards the views that have them).
+    size_t total_rows = 0;
+    int dim = 0;
+    for (const View& v : m_dataset.train) {
+        if (!v.language) return;  // RGB-only data: the feature field is allocated but not trained
+        const LanguageFeatures& f = *v.language;
+        if (dim == 0) dim = f.dim;
+        if (f.dim != dim || f.dim < 1)
+            throw Error(Status::invalid_argument, fmt::format("{}: view '{}' has {}-d language features, others {}-d",
+                                                             m_dataset.source, v.name, f.dim, dim));
+        for (int level : levels)
+            if (size_t(level) >= f.levels.size() || f.levels[level].width != v.camera.width || f.levels[level].height != v.camera.height)
+                throw Error(Status::invalid_argument, fmt::format("{}: view '{}' has no {}x{} mask map for language level {}",
+                                                                 m_dataset.source, v.name, v.camera.width, v.camera.height, level));
+        total_rows += size_t(f.num_rows);
+    }
+    if (total_rows == 0) return;
+    std::vector<float> rows;
+    rows.reserve(total_rows * dim);
+    for (const View& v : m_dataset.train) rows.insert(rows.end(), v.language->rows.begin(), v.language->rows.end());
+    SceneLanguage lang;
+    lang.codec = fit_pca_codec(rows.data(), total_rows, dim, m_options.feature_dim);
+    if (lang.codec.latent_dim != m_options.feature_dim)
+        throw Error(Status::invalid_argument, fmt::format("{}: feature_dim {} exceeds the {}-d language features",
+                                                         m_dataset.source, m_options.feature_dim, dim));
+    lang.levels = levels;
+    lang.text_encoder = m_dataset.text_encoder;
+    // Store the canonical negatives when the dataset's encoder is built in, so the scene answers
+    // queries by embedding without one.
+    if (lang.text_encoder.kind == "lexicon") {
+        const query::QueryEmbeddings e = query::embed_text(*make_text_encoder(lang.text_encoder, {}), "object");
+        if (e.dim == dim) lang.negatives = e.negatives;
+    }
+    const int k = lang.codec.latent_dim;
+    m_view_latents.resize(m_dataset.train.size());
+    for (size_t i = 0; i < m_dataset.train.size(); ++i) {
+        const LanguageFeatures& f = *m_dataset.train[i].language;
+        m_view_latents[i].resize(size_t(f.num_rows) * k);
+        for (int r = 0; r < f.num_rows; ++r) lang.codec.encode(f.rows.data() + size_t(r) * dim, m_view_latents[i].data() + size_t(r) * k);
+    }
+    m_language = std::move(lang);
 }
 
-raster::RenderSettings render_settings_for(const VoxelScene& scene) {
-    raster::RenderSettings s;
-    s.sh_degree = scene.active_sh_degree;
-    if (scene.background >= 0) {
-        s.use_background = true;
-        s.background = {scene.background, scene.background, scene.background};
+double Trainer::language_loss(size_t view_index, const raster::RenderResult<float>& fwd, std::vector<float>& dL_dfeature,
+                              std::vector<float>& dL_dconfidence) {
+    const View& view = m_dataset.train[view_index];
+    const LanguageFeatures& f = *view.language;
+    const int k = m_language->codec.latent_dim, channels = m_scene.fields.feature_dim;
+    const size_t pixels = size_t(view.camera.width) * view.camera.height;
+    const std::vector<float>& latents = m_view_latents[view_index];
+    dL_dfeature.assign(pixels * channels, 0.0f);
+    dL_dconfidence.assign(pixels, 0.0f);
+    std::vector<float> target(pixels * k, 0.0f), block(pixels * k), block_grad(pixels * k);
+    std::vector<uint8_t> valid(pixels);
+    double total = 0;
+    for (size_t li = 0; li < m_language->levels.size(); ++li) {
+        const ImageT<int32_t>& index = f.levels[m_language->levels[li]];
+        for (size_t p = 0; p < pixels; ++p) {
+            const int32_t row = index.data[p];
+            valid[p] = row >= 0 && row < f.num_rows;
+            if (valid[p]) std::copy_n(latents.data() + size_t(row) * k, k, target.data() + p * k);
+            std::copy_n(fwd.feature.data() + p * channels + li * k, k, block.data() + p * k);
+        }
+        std::fill(block_grad.begin(), block_grad.end(), 0.0f);
+        const loss::LanguageLossValues v =
+            loss::language_distillation_loss(block.data(), fwd.confidence.data(), target.data(), valid.data(), pixels, k,
+                                             m_options.lambda_feature, m_options.lambda_confidence, block_grad.data(),
+                                             dL_dconfidence.data());
+        total += m_options.lambda_feature * v.feature + m_options.lambda_confidence * v.confidence;
+        for (size_t p = 0; p < pixels; ++p) std::copy_n(block_grad.data() + p * k, k, dL_dfeature.data() + p * channels + li * k);
     }
-    return s;
+    return total;
+}
+
+Scene Trainer::export_scene() const {
+    Scene out;
+    out.voxels = m_scene;
+    out.language = m_language;
+    for (const View& v : m_dataset.train) out.cameras.push_back({v.name, "train", v.camera});
+    for (const View& v : m_dataset.test) out.cameras.push_back({v.name, "test", v.camera});
+    out.metadata["source"] = m_dataset.source;
+    out.metadata["library_version"] = LANGSVR_VERSION_STRING;
+    out.metadata["iterations_done"] = m_state.iteration;
+    out.metadata["training_options"] = train_options_to_json(m_options);
+    return out;
+}
+
+int Trainer::scaled(double iterations_in_20k) const {
+    return std::max(1, int(std::lround(iterations_in_20k * m_options.iterations / 20000.0)));
 }
 
 raster::RenderSettings Trainer::render_settings() const {
@@ -109,10 +209,13 @@ uint32_t Trainer::next_view() {
 bool Trainer::step(TrainProgress* progress) {
     if (m_state.iteration >= m_options.iterations) return false;
     const auto start = Clock::now();
-    const View& view = m_dataset.train[next_view()];
+    const uint32_t view_index = next_view();
+    const View& view = m_dataset.train[view_index];
+    const bool use_language = m_language.has_value();
     const int it = ++m_state.iteration;
     raster::RenderSettings settings = render_settings();
     settings.lambda_color_concentration = m_options.lambda_color_concentration;
+    settings.language_moves_geometry = m_options.language_moves_geometry;
     if (it > int(m_options.distortion_from * m_options.iterations)) {
         settings.lambda_distortion = m_options.lambda_distortion;
         settings.distortion_unit = 0.5 * m_scene.inside_extent;  // the main region's radius
@@ -123,8 +226,9 @@ bool Trainer::step(TrainProgress* progress) {
     const raster::SceneParams<float> params = params_of(m_scene);
     const bool use_depth = m_options.lambda_depth_prior > 0 && view.depth_prior.width == view.camera.width &&
                            view.depth_prior.height == view.camera.height && view.depth_prior.channels == 1;
-    raster::render_forward(m_scene.grid, params, view.camera, settings,
-                           raster::channel_rgb | (use_depth ? raster::channel_depth : 0u), fwd);
+    const uint32_t channels = raster::channel_rgb | (use_depth ? raster::channel_depth : 0u) |
+                              (use_language ? raster::channel_feature | raster::channel_confidence : 0u);
+    raster::render_forward(m_scene.grid, params, view.camera, settings, channels, fwd);
 
     // Photometric loss and its gradient.
     const int W = view.camera.width, H = view.camera.height;
@@ -157,7 +261,15 @@ bool Trainer::step(TrainProgress* progress) {
                                               dL_ddepth.data(), m_options.lambda_depth_prior);
     }
 
-    std::vector<float> g_density(m_scene.fields.density.size(), 0.0f), g_sh(m_scene.fields.sh.size(), 0.0f);
+    // Gradient buffers live across iterations: fresh allocations of this size (N x 48 floats of
+    // SH) cost more in page faults than the zeroing itself.
+    std::vector<float> dL_dfeature, dL_dconfidence;
+    if (use_language) total += language_loss(view_index, fwd, dL_dfeature, dL_dconfidence);
+
+    std::vector<float>& g_density = m_grad_density;
+    std::vector<float>& g_sh = m_grad_sh;
+    g_density.assign(m_scene.fields.density.size(), 0.0f);
+    g_sh.assign(m_scene.fields.sh.size(), 0.0f);
     raster::OutputGradients<float> dL;
     dL.rgb = dL_drgb.data();
     dL.transmittance = dL_dT.empty() ? nullptr : dL_dT.data();
@@ -166,6 +278,14 @@ bool Trainer::step(TrainProgress* progress) {
     raster::ParamGradients<float> grads;
     grads.density = g_density.data();
     grads.sh = g_sh.data();
+    if (use_language) {
+        dL.feature = dL_dfeature.data();
+        dL.confidence = dL_dconfidence.data();
+        m_grad_feature.assign(m_scene.fields.feature.size(), 0.0f);
+        m_grad_confidence.assign(m_scene.fields.confidence.size(), 0.0f);
+        grads.feature = m_grad_feature.data();
+        grads.confidence = m_grad_confidence.data();
+    }
     grads.priority = m_state.priority.data();
     raster::render_backward(m_scene.grid, params, view.camera, settings, fwd, dL, grads);
 
@@ -179,6 +299,12 @@ bool Trainer::step(TrainProgress* progress) {
         adam.lr = m_options.lr_shs * lr_scale;
         optim::adam_step(m_scene.fields.sh.data(), g_sh.data(), m_scene.num_voxels(), raster::kShCoeffStride, 3,
                          raster::kShCoeffStride, m_state.shs, adam);
+    }
+    if (use_language) {
+        adam.lr = m_options.lr_feature * lr_scale;
+        optim::adam_step(m_scene.fields.feature, m_grad_feature, m_state.feature, adam);
+        adam.lr = m_options.lr_confidence * lr_scale;
+        optim::adam_step(m_scene.fields.confidence, m_grad_confidence, m_state.confidence, adam);
     }
 
     TrainProgress local;
@@ -272,6 +398,8 @@ void Trainer::adapt_structure(TrainProgress* progress) {
     m_state.density.reset(0);
     m_state.sh0.reset(0);
     m_state.shs.reset(0);
+    m_state.feature.reset(0);
+    m_state.confidence.reset(0);
     if (progress && !event.empty()) progress->event = fmt::format("{} -> {} voxels", event, m_scene.num_voxels());
 }
 
@@ -282,14 +410,6 @@ void Trainer::run(const TrainCallback& callback) {
                             p.iteration == m_options.iterations;
         if (report && callback && !callback(p)) throw Error(Status::cancelled, "training cancelled by the progress callback");
     }
-}
-
-ImageF render_rgb(const VoxelScene& scene, const Camera& camera, const raster::RenderSettings& settings) {
-    raster::RenderResult<float> r;
-    raster::render_forward(scene.grid, params_of(scene), camera, settings, raster::channel_rgb, r);
-    ImageF img(camera.width, camera.height, 3);
-    for (size_t i = 0; i < img.data.size(); ++i) img.data[i] = std::clamp(r.rgb[i], 0.0f, 1.0f);
-    return img;
 }
 
 EvalResult evaluate_views(const VoxelScene& scene, const std::vector<View>& views, const raster::RenderSettings& settings) {

@@ -5,13 +5,18 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
+#include <fstream>
 #include <string>
 
 #include "cli_args.h"
+#include "commands.h"
 #include "langsvr/image.h"
+#include "langsvr/io/lsvr_file.h"
 #include "langsvr/render/rasterizer.h"
 #include "langsvr/train/data_source.h"
+#include "langsvr/train/train_options_io.h"
 #include "langsvr/train/trainer.h"
 
 namespace fs = std::filesystem;
@@ -24,11 +29,19 @@ constexpr const char* kUsage = R"(langsvr: language-grounded sparse-voxel scenes
 usage: langsvr <command> [options]
 
 commands:
+  demo    [--out DIR] [--iterations N] [--seed S] [--views N] [--width W] [--height H]
+          [--query TEXT]... [--set NAME=VALUE]...
+          The main job on the built-in procedural room: trains RGB + language jointly, saves
+          DIR/scene.lsvr (default DIR: langsvr-demo), reloads it, renders held-out and novel
+          views, answers text queries (default "glass of water", "red ball") as relevancy PNGs
+          and PLYs of the matching voxels, and prints PSNR, mIoU and localization accuracy.
   train   --data SPEC --out DIR [--iterations N] [--resume] [--checkpoint-every N]
-          [--init-level L] [--max-voxels N] [--seed S] [--log-every N]
-          Trains a scene and writes DIR/scene.ckpt (a resumable checkpoint), DIR/test_*.png
-          renders of held-out views and prints held-out PSNR/SSIM.
-  render  --scene FILE --data SPEC --out DIR [--split test|train] [--view I]
+          [--init-level L] [--max-voxels N] [--seed S] [--log-every N] [--set NAME=VALUE]...
+          Trains a scene and writes DIR/scene.lsvr (the scene file), DIR/scene.ckpt (a
+          resumable checkpoint), DIR/test_*.png
+          renders of held-out views and prints held-out PSNR/SSIM. --set overrides one
+          training option of the dataset's preset (names: include/langsvr/train/train_options_io.h).
+  render  --scene FILE (.lsvr or .ckpt) --data SPEC --out DIR [--split test|train] [--view I]
           [--channels rgb,depth,normal,alpha]
           Renders views of the dataset: PNG for RGB and alpha, EXR for depth and normal.
   eval    --scene FILE --data SPEC [--split test|train]
@@ -56,13 +69,13 @@ std::set<std::string> with(std::set<std::string> a, const std::set<std::string>&
 
 Dataset load_data(const cli::Args& args) {
     DataSourceOptions o;
-    o.files.downscale = args.get_int("downscale", 1);
-    o.files.max_width = args.get_int("max-width", 0);
+    o.files.downscale = int(args.get_int("downscale", 1, 1));
+    o.files.max_width = int(args.get_int("max-width", 0, 0));
     o.files.white_background = !args.flag("black-background");
     o.files.undistort = !args.flag("no-undistort");
-    o.synth_views = args.get_int("synth-views", 24);
-    o.synth_width = args.get_int("synth-width", 128);
-    o.synth_height = args.get_int("synth-height", 128);
+    o.synth_views = int(args.get_int("synth-views", 24, 1));
+    o.synth_width = int(args.get_int("synth-width", 128, 8));
+    o.synth_height = int(args.get_int("synth-height", 128, 8));
     const std::string spec = args.require("data");
     fmt::print("loading {} ...\n", spec);
     std::fflush(stdout);
@@ -78,6 +91,19 @@ Dataset load_data(const cli::Args& args) {
     return d;
 }
 
+/// A scene from a .lsvr file or a training checkpoint (told apart by their magic).
+Scene load_scene(const std::string& path) {
+    std::ifstream in(path, std::ios::binary);
+    char magic[8] = {};
+    in.read(magic, 8);
+    if (in.gcount() == 8 && std::memcmp(magic, "LSVRCKPT", 8) == 0) {
+        Scene s;
+        s.voxels = read_checkpoint_scene(path);
+        return s;
+    }
+    return read_scene_file(path);
+}
+
 void print_eval(const EvalResult& e, const char* split) {
     fmt::print("{} views: {}  PSNR {:.2f} dB  SSIM {:.4f}  ({:.1f} ms per view)\n", split, e.views, e.psnr, e.ssim,
                1000 * e.seconds_per_view);
@@ -85,19 +111,21 @@ void print_eval(const EvalResult& e, const char* split) {
 
 int cmd_train(int argc, char** argv) {
     const cli::Args args(argc, argv, 2,
-                         with(kDataValues, {"out", "iterations", "checkpoint-every", "init-level", "max-voxels", "seed", "log-every"}),
-                         with(kDataFlags, {"resume"}));
+                         {.values = with(kDataValues, {"out", "iterations", "checkpoint-every", "init-level", "max-voxels", "seed", "log-every"}),
+                          .flags = with(kDataFlags, {"resume"}),
+                          .repeated = {"set"}});
     const Dataset data = load_data(args);
-    const int iterations = args.get_int("iterations", 20000);
+    const int iterations = int(args.get_int("iterations", 20000, 1));
     TrainOptions o = default_train_options(data, iterations);
-    o.seed = uint64_t(args.get_int("seed", 1));
-    o.init_level = args.get_int("init-level", o.init_level);
-    o.max_voxels = size_t(args.get_int("max-voxels", int(o.max_voxels)));
-    o.log_every = args.get_int("log-every", std::max(1, iterations / 50));
+    o.seed = uint64_t(args.get_int("seed", 1, 0, 9223372036854775807LL));
+    o.init_level = int(args.get_int("init-level", o.init_level));
+    o.max_voxels = size_t(args.get_int("max-voxels", (long long)o.max_voxels, 1, 1LL << 29));
+    o.log_every = int(args.get_int("log-every", std::max(1, iterations / 50), 1));
+    for (const std::string& assignment : args.get_all("set")) set_train_option(o, assignment);
     const fs::path out = args.require("out");
     fs::create_directories(out);
     o.checkpoint_path = (out / "scene.ckpt").string();
-    o.checkpoint_every = args.get_int("checkpoint-every", std::max(1, iterations / 10));
+    o.checkpoint_every = int(args.get_int("checkpoint-every", std::max(1, iterations / 10), 0));
     Trainer trainer(data, o);
     if (args.flag("resume") && fs::exists(o.checkpoint_path)) {
         trainer.load_checkpoint(o.checkpoint_path);
@@ -114,13 +142,16 @@ int cmd_train(int argc, char** argv) {
     for (size_t i = 0; i < data.test.size(); ++i)
         write_png((out / fmt::format("test_{:03d}.png", i)).string(), to_image8(render_rgb(trainer.scene(), data.test[i].camera, s)));
     if (!data.test.empty()) print_eval(evaluate_views(trainer.scene(), data.test, s), "held-out");
-    fmt::print("scene written to {}\n", o.checkpoint_path);
+    const std::string scene_path = (out / "scene.lsvr").string();
+    write_scene_file(scene_path, trainer.export_scene());
+    fmt::print("scene written to {} (checkpoint {})\n", scene_path, o.checkpoint_path);
     return 0;
 }
 
 int cmd_render(int argc, char** argv) {
-    const cli::Args args(argc, argv, 2, with(kDataValues, {"scene", "out", "split", "view", "channels"}), kDataFlags);
-    const VoxelScene scene = read_checkpoint_scene(args.require("scene"));
+    const cli::Args args(argc, argv, 2, {.values = with(kDataValues, {"scene", "out", "split", "view", "channels"}), .flags = kDataFlags});
+    const Scene loaded = load_scene(args.require("scene"));
+    const VoxelScene& scene = loaded.voxels;
     const Dataset data = load_data(args);
     const std::string split = args.get("split", "test");
     if (split != "test" && split != "train") throw Error(Status::invalid_argument, "--split must be test or train");
@@ -142,11 +173,10 @@ int cmd_render(int argc, char** argv) {
     }
     const fs::path out = args.require("out");
     fs::create_directories(out);
-    const int only = args.get_int("view", -1);
+    const int only = int(args.get_int("view", -1, -1));
     if (only >= int(views.size())) throw Error(Status::invalid_argument, fmt::format("--view {} out of range (the {} split has {} views)", only, split, views.size()));
     const raster::RenderSettings s = render_settings_for(scene);
-    const raster::SceneParams<float> params{scene.fields.density.data(), scene.fields.sh.data(), scene.fields.feature.data(),
-                                            scene.fields.feature_dim, scene.fields.confidence.data()};
+    const raster::SceneParams<float> params = params_of(scene);
     for (size_t i = 0; i < views.size(); ++i) {
         if (only >= 0 && int(i) != only) continue;
         const Camera& cam = views[i].camera;
@@ -172,8 +202,8 @@ int cmd_render(int argc, char** argv) {
 }
 
 int cmd_eval(int argc, char** argv) {
-    const cli::Args args(argc, argv, 2, with(kDataValues, {"scene", "split"}), kDataFlags);
-    const VoxelScene scene = read_checkpoint_scene(args.require("scene"));
+    const cli::Args args(argc, argv, 2, {.values = with(kDataValues, {"scene", "split"}), .flags = kDataFlags});
+    const VoxelScene scene = load_scene(args.require("scene")).voxels;
     const Dataset data = load_data(args);
     const std::string split = args.get("split", "test");
     const std::vector<View>& views = split == "train" ? data.train : data.test;
@@ -183,9 +213,10 @@ int cmd_eval(int argc, char** argv) {
 }
 
 int cmd_info(int argc, char** argv) {
-    const cli::Args args(argc, argv, 2, {"scene"}, {});
+    const cli::Args args(argc, argv, 2, {.values = {"scene"}});
     const std::string path = args.require("scene");
-    const VoxelScene scene = read_checkpoint_scene(path);
+    const Scene loaded = load_scene(path);
+    const VoxelScene& scene = loaded.voxels;
     size_t per_level[kMaxLevel + 1] = {};
     for (uint8_t l : scene.grid.levels) per_level[l] += 1;
     fmt::print("{}\n  voxels {}  grid points {}\n", path, scene.num_voxels(), scene.grid.num_points());
@@ -195,6 +226,16 @@ int cmd_info(int argc, char** argv) {
                scene.background < 0 ? std::string("none") : fmt::format("{:.2f}", scene.background));
     for (int l = 1; l <= kMaxLevel; ++l)
         if (per_level[l]) fmt::print("  level {:2d}: {:9d} voxels (size {:.4g})\n", l, per_level[l], scene.grid.level_size(l));
+    if (loaded.language) {
+        const SceneLanguage& lang = *loaded.language;
+        std::string levels;
+        for (int l : lang.levels) levels += std::string(levels.empty() ? "" : ",") + "?sml"[l];
+        fmt::print("  language: {} codec {} -> {}, levels {}, text encoder {}{}\n", lang.codec.kind, lang.codec.input_dim,
+                   lang.codec.latent_dim, levels, lang.text_encoder.kind.empty() ? "none" : lang.text_encoder.kind,
+                   lang.text_encoder.model.empty() ? "" : " " + lang.text_encoder.model);
+    }
+    if (!loaded.cameras.empty()) fmt::print("  cameras: {}\n", loaded.cameras.size());
+    if (loaded.metadata.contains("source")) fmt::print("  trained from: {}\n", loaded.metadata["source"].dump());
     return 0;
 }
 
@@ -207,13 +248,16 @@ int main(int argc, char** argv) {
     }
     const std::string cmd = argv[1];
     try {
-        for (int i = 2; i + 1 < argc; ++i)
-            if (std::string(argv[i]) == "--threads") setenv("LANGSVR_NUM_THREADS", argv[i + 1], 1);
+        cli::apply_threads_option(argc, argv);
+        if (cmd == "demo") return cli::cmd_demo(argc, argv);
         if (cmd == "train") return cmd_train(argc, argv);
         if (cmd == "render") return cmd_render(argc, argv);
         if (cmd == "eval") return cmd_eval(argc, argv);
         if (cmd == "info") return cmd_info(argc, argv);
         fmt::print(stderr, "langsvr: unknown command '{}'\n\n{}", cmd, kUsage);
+        return 2;
+    } catch (const cli::UsageError& e) {
+        fmt::print(stderr, "langsvr {}: {} (see langsvr --help)\n", cmd, e.what());
         return 2;
     } catch (const Error& e) {
         fmt::print(stderr, "langsvr {}: error: {}\n", cmd, e.what());

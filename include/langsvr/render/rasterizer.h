@@ -64,6 +64,9 @@ struct RenderSettings {
     /// weights w_i held fixed, divided by the pixel count. It pulls each voxel's colour towards
     /// the pixels it covers.
     double lambda_color_concentration = 0;
+    /// If false, the feature and confidence gradients reach only the feature and confidence
+    /// fields, not the densities (language follows the geometry instead of reshaping it).
+    bool language_moves_geometry = true;
 };
 
 /// Contracted distance used by the distortion regularizer: x = t / unit, then x below 1 and

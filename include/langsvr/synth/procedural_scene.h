@@ -31,6 +31,9 @@ struct SynthOptions {
     int width = 128;
     int height = 128;
     int num_eval_views = 6;       ///< extra views with LERF-OVS-style labels
+    /// Size of the evaluation views (0: width x height). The LangSplat protocol smooths with a
+    /// 30x30 box, sized for ~1000-pixel images: labelled views need more pixels than training ones.
+    int eval_width = 0, eval_height = 0;
     int geometry_feature_dim = 16;
     float feature_noise = 0.05f;  ///< per-component std of the Gaussian added to each 512-d row
                                   ///< before normalization (noise norm ~ 0.05 * sqrt(512) ~ 1.1,

@@ -31,7 +31,8 @@ Dataset open_dataset(const std::string& spec, const DataSourceOptions& options =
 ///    held-out PSNR there, see docs/benchmarks.md);
 ///  - unbounded captures: background shells, T_inside 0.01.
 /// Learning rates grow for runs shorter than 20k iterations: x sqrt(20000 / iterations), at most x2.
-/// The voxel budget is one voxel per 5 observed training pixels (at most 10M).
+/// The voxel budget is one voxel per 5 observed training pixels (at most 10M). When every
+/// training view carries language features, they are distilled into a 32-d latent (feature_dim).
 TrainOptions default_train_options(const Dataset& dataset, int iterations);
 
 }  // namespace langsvr

@@ -19,12 +19,15 @@
 #include <cstdint>
 #include <functional>
 #include <memory>
+#include <optional>
 #include <string>
 
 #include "langsvr/dataset.h"
 #include "langsvr/grid/voxel_scene.h"
 #include "langsvr/optim/adam.h"
 #include "langsvr/render/rasterizer.h"
+#include "langsvr/render/scene_render.h"
+#include "langsvr/scene.h"
 
 namespace langsvr {
 
@@ -35,7 +38,18 @@ struct TrainOptions {
     int init_level = 6;            ///< inside block of (2^init_level)^3 voxels
     int background_levels = -1;    ///< -1: 5 for unbounded datasets, 0 for bounded
     double bounds_scale = 1.0;     ///< scales the dataset's suggested bounds
-    int feature_dim = 0;           ///< language feature channels to allocate (0: RGB-only)
+    /// Language latent channels per LangSplat level (k; LangSVR uses 32). 0: RGB only. With k > 0
+    /// and language features on the training views, the feature and confidence fields are
+    /// distilled jointly with the image (L_f and L_c of language_losses.h).
+    int feature_dim = 0;
+    std::string language_levels = "m";  ///< levels to distill, comma separated: any of s, m, l
+    double lambda_feature = 0.1;        ///< weight of L_f
+    double lambda_confidence = 1.0;     ///< weight of L_c
+    double lr_feature = 0.01;
+    double lr_confidence = 0.01;
+    /// Let L_f and L_c move the densities too. Off by default: with noisy, partly inconsistent
+    /// 2D masks it cost ~4 dB held-out PSNR on the procedural room (docs/benchmarks.md).
+    bool language_moves_geometry = false;
     // Learning rates (Adam)
     double lr_density = 0.025;
     double lr_sh0 = 0.01;
@@ -85,7 +99,7 @@ struct TrainState {
     int iteration = 0;
     std::vector<uint32_t> view_order;   ///< current epoch's permutation
     uint64_t rng_state = 0;
-    optim::AdamState density, sh0, shs;
+    optim::AdamState density, sh0, shs, feature, confidence;
     std::vector<double> priority;       ///< [N] accumulated subdivision priority
     double elapsed_seconds = 0;
 };
@@ -106,6 +120,12 @@ public:
     const TrainState& state() const { return m_state; }
     const TrainOptions& options() const { return m_options; }
     raster::RenderSettings render_settings() const;
+    /// The language model being trained (codec fitted to the training rows, levels, text
+    /// encoder), or nothing for an RGB-only run.
+    const std::optional<SceneLanguage>& language() const { return m_language; }
+    /// The scene with its language model, the dataset's cameras and metadata (source, training
+    /// options, library version, date), ready for write_scene_file.
+    Scene export_scene() const;
 
     /// Writes a checkpoint (scene + TrainState) atomically.
     void save_checkpoint(const std::string& path) const;
@@ -116,6 +136,10 @@ public:
 
 private:
     int scaled(double iterations_in_20k) const;
+    void setup_language();
+    /// Adds the language terms of one view to the loss; returns their weighted sum.
+    double language_loss(size_t view_index, const raster::RenderResult<float>& fwd, std::vector<float>& dL_dfeature,
+                         std::vector<float>& dL_dconfidence);
     void adapt_structure(TrainProgress* progress);
     uint32_t next_view();
 
@@ -124,16 +148,15 @@ private:
     VoxelScene m_scene;
     TrainState m_state;
     std::vector<Camera> m_train_cameras;
+    std::vector<float> m_grad_density, m_grad_sh, m_grad_feature, m_grad_confidence;  ///< reused every step
+    std::optional<SceneLanguage> m_language;
+    /// Per training view: its feature rows encoded to the latent, [rows, k].
+    std::vector<std::vector<float>> m_view_latents;
+    uint32_t m_last_view = 0;
 };
-
-/// Render settings a scene carries: its active SH degree and its background.
-raster::RenderSettings render_settings_for(const VoxelScene& scene);
 
 /// Reads only the scene stored in a training checkpoint (for rendering and evaluation).
 VoxelScene read_checkpoint_scene(const std::string& path);
-
-/// Renders an RGB image of a scene (float [0,1], clamped) with the scene's own settings.
-ImageF render_rgb(const VoxelScene& scene, const Camera& camera, const raster::RenderSettings& settings);
 
 /// PSNR/SSIM over the dataset's held-out views.
 struct EvalResult {

@@ -11,8 +11,13 @@
 
 namespace langsvr {
 
-/// Number of worker threads the CPU backend uses (LANGSVR_NUM_THREADS overrides the hardware count).
+/// Number of worker threads the CPU backend uses: set_num_threads, else LANGSVR_NUM_THREADS,
+/// else the hardware count. Fixed for the process once first read.
 int num_threads();
+
+/// Requests a thread count before any work has run. Returns false (and changes nothing) if the
+/// count is already fixed at another value, or count < 1.
+bool set_num_threads(int count);
 
 /// Calls fn(i, thread_index) for i in [0, n). Items are handed out dynamically in chunks, so the
 /// call order is not deterministic: use it only where each i writes its own outputs.

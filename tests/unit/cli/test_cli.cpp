@@ -101,7 +101,8 @@ TEST_CASE("langsvr train writes a checkpoint and held-out renders and prints hel
     CHECK(std::isfinite(psnr));
     CHECK(psnr > 5.0);
     CHECK(t.result.out.find("iter     20/20") != std::string::npos);
-    CHECK(t.result.out.find("scene written to " + t.ckpt) != std::string::npos);
+    CHECK(t.result.out.find("scene written to " + (fs::path(t.out) / "scene.lsvr").string()) != std::string::npos);
+    CHECK(fs::is_regular_file(fs::path(t.out) / "scene.lsvr"));
     // The held-out render is a real image of the data's size.
     const std::string png = (fs::path(t.out) / "test_000.png").string();
     REQUIRE(fs::is_regular_file(png));
@@ -111,7 +112,7 @@ TEST_CASE("langsvr train writes a checkpoint and held-out renders and prints hel
     // Nothing but the outputs is left in the folder (no temporary files).
     for (const auto& e : fs::directory_iterator(t.out)) {
         const std::string name = e.path().filename().string();
-        CHECK_MESSAGE((name == "scene.ckpt" || name == "test_000.png"), "unexpected file " << name);
+        CHECK_MESSAGE((name == "scene.ckpt" || name == "scene.lsvr" || name == "test_000.png"), "unexpected file " << name);
     }
 }
 

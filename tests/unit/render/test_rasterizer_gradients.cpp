@@ -270,3 +270,34 @@ TEST_CASE("colour concentration adds exactly 2 w (c - target) / pixels to each v
     CHECK(max_val > 0);
     CHECK(max_err <= 1e-12 * std::max(1.0, max_val));
 }
+
+TEST_CASE("rasterizer: language_moves_geometry = false keeps feature and confidence gradients off the densities") {
+    std::mt19937_64 rng(404);
+    const Grid grid = test::random_grid(rng);
+    const test::RandomParams p = test::random_params(rng, grid, 4);
+    const Camera cam = test::random_camera(rng, 24, 20);
+    RenderSettings s = test_settings();
+    RenderResult<double> fwd;
+    render_forward(grid, p.view(), cam, s, channel_feature | channel_confidence, fwd);
+    std::vector<double> gf(fwd.feature.size(), 1.0), gc(fwd.confidence.size(), 1.0);
+    OutputGradients<double> dL;
+    dL.feature = gf.data();
+    dL.confidence = gc.data();
+    auto run = [&](bool moves, std::vector<double>& g_density, std::vector<double>& g_feature) {
+        s.language_moves_geometry = moves;
+        g_density.assign(p.density.size(), 0.0);
+        g_feature.assign(p.feature.size(), 0.0);
+        ParamGradients<double> grads;
+        grads.density = g_density.data();
+        grads.feature = g_feature.data();
+        render_backward(grid, p.view(), cam, s, fwd, dL, grads);
+    };
+    std::vector<double> d_on, f_on, d_off, f_off;
+    run(true, d_on, f_on);
+    run(false, d_off, f_off);
+    double on = 0;
+    for (double g : d_on) on += std::abs(g);
+    CHECK(on > 0);  // the features do reach the geometry by default
+    for (double g : d_off) CHECK(g == 0.0);
+    CHECK(f_on == f_off);  // and the feature gradients are the same either way
+}

@@ -16,6 +16,7 @@ TEST_CASE("a short run with the default schedule improves training and held-out 
     REQUIRE(data.test.size() == 2);
     TrainOptions o = default_train_options(data, 60);
     o.init_level = 4;
+    o.feature_dim = 0;  // the image terms only: the language terms fall more slowly (test_language_training.cpp)
     // The presets cap the short-run learning-rate boost at 2x (right for 1k-20k iterations);
     // a 60-iteration run needs larger steps to show progress.
     o.lr_density *= 8;

@@ -1,0 +1,79 @@
+// SPDX-License-Identifier: Apache-2.0
+// The C ABI's internals: handle structs, the try/catch shell every entry point runs in, and the
+// thread-local error message. The only place that sees both the C header and the C++ core.
+#pragma once
+
+#include <algorithm>
+#include <atomic>
+#include <cstring>
+#include <memory>
+#include <new>
+#include <string>
+
+#include "langsvr/common.h"
+#include "langsvr/langsvr.h"
+#include "langsvr/language/text_encoder.h"
+#include "langsvr/query/scene_query.h"
+#include "langsvr/scene.h"
+
+struct langsvr_context {
+    std::atomic<int> refs{1};
+    int32_t backend = LANGSVR_BACKEND_CPU;
+    std::string backend_name;
+    void (*log_fn)(void*, int32_t, const char*) = nullptr;
+    void* log_payload = nullptr;
+    langsvr::TextEncoderSettings text_settings;
+};
+
+struct langsvr_scene {
+    std::atomic<int> refs{1};
+    langsvr_context* context = nullptr;  ///< retained
+    langsvr::Scene scene;
+};
+
+struct langsvr_query_result {
+    std::atomic<int> refs{1};
+    langsvr_scene* scene = nullptr;  ///< retained
+    langsvr::query::SceneQueryResult result;
+};
+
+namespace langsvr::capi {
+
+/// Records `message` as this thread's last error (and sends it to the context's log) and returns `status`.
+langsvr_status fail(langsvr_status status, const std::string& message, const langsvr_context* context = nullptr);
+/// Clears this thread's last error (called on entry of every function that can fail).
+void clear_error();
+langsvr_status status_of(Status s);
+/// Maps the exception in flight (inside a catch block) to a status and records its message.
+langsvr_status handle_exception(const char* function, const langsvr_context* context);
+
+/// Copies a versioned struct from the caller: `size` bytes of it at most (older callers pass
+/// smaller structs; the rest keeps the defaults in `out`). Throws Error(version_mismatch) for a
+/// size of 0 or smaller than the first published version `min_size`.
+template <class T>
+void copy_versioned(const T* in, uint32_t size, size_t min_size, T& out, const char* name) {
+    if (size == 0 || size < min_size)
+        throw Error(Status::version_mismatch, std::string(name) + ": struct_size " + std::to_string(size) +
+                                                  " is smaller than the oldest supported layout (" + std::to_string(min_size) + ")");
+    std::memcpy(static_cast<void*>(&out), in, std::min<size_t>(size, sizeof(T)));
+}
+
+Camera to_camera(const langsvr_camera& c);
+langsvr_camera from_camera(const Camera& c);
+
+}  // namespace langsvr::capi
+
+/// Every entry point that can fail: clears the error, runs the body, maps exceptions.
+#define LANGSVR_API_BEGIN \
+    langsvr::capi::clear_error(); \
+    try {
+#define LANGSVR_API_END(context) \
+    } \
+    catch (...) { \
+        return langsvr::capi::handle_exception(__func__, context); \
+    }
+
+#define LANGSVR_CHECK_ARG(cond, message) \
+    do { \
+        if (!(cond)) return langsvr::capi::fail(LANGSVR_ERROR_INVALID_ARGUMENT, std::string(__func__) + ": " + (message)); \
+    } while (0)

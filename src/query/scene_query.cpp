@@ -1,0 +1,322 @@
+// SPDX-License-Identifier: Apache-2.0
+#include "langsvr/query/scene_query.h"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <numeric>
+
+#include "langsvr/query/relevancy.h"
+#include "langsvr/render/scene_render.h"
+#include "langsvr/render/voxel_math.h"
+#include "langsvr/util/files.h"
+#include "langsvr/util/parallel.h"
+
+namespace langsvr::query {
+
+namespace {
+
+void normalize(std::vector<float>& v, const std::string& what) {
+    double n2 = 0;
+    for (float x : v) n2 += double(x) * x;
+    if (!(n2 > 0) || !std::isfinite(n2)) throw Error(Status::invalid_argument, what + " has zero length or is not finite");
+    const float inv = float(1.0 / std::sqrt(n2));
+    for (float& x : v) x *= inv;
+}
+
+/// Per-phrase projections of the linear codec: Bq, mean.q (and B mean, |mean|^2 once).
+struct LinearProjection {
+    int k = 0, phrases = 0;
+    std::vector<double> Bq;      ///< [phrases, k]; phrase 0 is the query
+    std::vector<double> mean_q;  ///< [phrases]
+    std::vector<double> Bm;      ///< [k]
+    double mean2 = 0;
+};
+
+LinearProjection project(const FeatureCodec& codec, const QueryEmbeddings& e) {
+    LinearProjection p;
+    p.k = codec.latent_dim;
+    p.phrases = 1 + e.num_negatives();
+    p.Bq.assign(size_t(p.phrases) * p.k, 0.0);
+    p.mean_q.assign(p.phrases, 0.0);
+    p.Bm.assign(p.k, 0.0);
+    const int D = codec.input_dim;
+    auto phrase = [&](int i) { return i == 0 ? e.query.data() : e.negatives.data() + size_t(i - 1) * D; };
+    for (int i = 0; i < p.phrases; ++i) {
+        const float* q = phrase(i);
+        for (int d = 0; d < D; ++d) p.mean_q[i] += double(codec.mean[d]) * q[d];
+        for (int j = 0; j < p.k; ++j) {
+            const float* b = codec.basis.data() + size_t(j) * D;
+            double acc = 0;
+            for (int d = 0; d < D; ++d) acc += double(b[d]) * q[d];
+            p.Bq[size_t(i) * p.k + j] = acc;
+        }
+    }
+    for (int d = 0; d < D; ++d) p.mean2 += double(codec.mean[d]) * codec.mean[d];
+    for (int j = 0; j < p.k; ++j) {
+        const float* b = codec.basis.data() + size_t(j) * D;
+        for (int d = 0; d < D; ++d) p.Bm[j] += double(b[d]) * codec.mean[d];
+    }
+    return p;
+}
+
+double sigmoid(double x) { return 1.0 / (1.0 + std::exp(-x)); }
+
+/// Connected groups of masked voxels: voxels are joined when they touch (faces, edges or
+/// corners), found by probing just outside each voxel in the 26 directions.
+std::vector<int> connected_components(const Grid& grid, const std::vector<uint8_t>& mask, int* count) {
+    const size_t n = grid.num_voxels();
+    std::vector<int> parent(n);
+    std::iota(parent.begin(), parent.end(), 0);
+    auto find = [&](int a) {
+        while (parent[a] != a) a = parent[a] = parent[parent[a]];
+        return a;
+    };
+    for (size_t v = 0; v < n; ++v) {
+        if (!mask[v]) continue;
+        const double size = grid.voxel_size(v);
+        const Vec3d c = grid.voxel_center(v);
+        const double reach = 0.5 * size + 1e-6 * grid.extent;
+        for (int dx = -1; dx <= 1; ++dx)
+            for (int dy = -1; dy <= 1; ++dy)
+                for (int dz = -1; dz <= 1; ++dz) {
+                    if (!dx && !dy && !dz) continue;
+                    // One probe per direction: a finer neighbour group is reached through the
+                    // probed member, whose own probes reach the rest.
+                    const Vec3d p = c + Vec3d{double(dx), double(dy), double(dz)} * reach;
+                    const int64_t u = grid.locate(p);
+                    if (u >= 0 && mask[size_t(u)]) {
+                        const int a = find(int(v)), b = find(int(u));
+                        if (a != b) parent[std::max(a, b)] = std::min(a, b);
+                    }
+                }
+    }
+    std::vector<int> label(n, -1), root_label(n, -1);
+    int next = 0;
+    for (size_t v = 0; v < n; ++v) {
+        if (!mask[v]) continue;
+        const int r = find(int(v));
+        if (root_label[r] < 0) root_label[r] = next++;
+        label[v] = root_label[r];
+    }
+    *count = next;
+    return label;
+}
+
+}  // namespace
+
+QueryEmbeddings embed_text(const TextEncoder& encoder, const std::string& text) {
+    QueryEmbeddings e;
+    e.dim = encoder.dim();
+    e.query = encoder.encode(text);
+    for (const char* neg : kCanonicalNegatives) {
+        const std::vector<float> n = encoder.encode(neg);
+        e.negatives.insert(e.negatives.end(), n.begin(), n.end());
+    }
+    return e;
+}
+
+QueryEmbeddings embed_vector(const TextEncoder& encoder, const float* embedding, size_t dim) {
+    if (!embedding || dim != size_t(encoder.dim()))
+        throw Error(Status::invalid_argument,
+                    fmt::format("query embedding has {} values, the scene's embeddings have {}", embedding ? dim : 0, encoder.dim()));
+    QueryEmbeddings e = embed_text(encoder, "object");  // for the negatives
+    e.query.assign(embedding, embedding + dim);
+    normalize(e.query, "the query embedding");
+    return e;
+}
+
+QueryEmbeddings embed_vector(const SceneLanguage& language, const float* embedding, size_t dim) {
+    const int width = language.codec.input_dim;
+    if (language.negatives.size() != size_t(4) * size_t(width))
+        throw Error(Status::unsupported, "the scene stores no canonical-negative embeddings: configure its text encoder "
+                                         "(a CLIP model path or a text encoder callback) to query by embedding");
+    if (!embedding || dim != size_t(width))
+        throw Error(Status::invalid_argument,
+                    fmt::format("query embedding has {} values, the scene's embeddings have {}", embedding ? dim : 0, width));
+    QueryEmbeddings e;
+    e.dim = width;
+    e.query.assign(embedding, embedding + dim);
+    normalize(e.query, "the query embedding");
+    e.negatives = language.negatives;
+    return e;
+}
+
+void latent_relevancy(const FeatureCodec& codec, const QueryEmbeddings& e, const float* z, size_t count, size_t stride,
+                      float* out) {
+    const LinearProjection p = project(codec, e);
+    parallel_for(count, [&](size_t i, int) {
+        const float* zi = z + i * stride;
+        double zz = 0, zm = 0;
+        for (int j = 0; j < p.k; ++j) {
+            zz += double(zi[j]) * zi[j];
+            zm += double(zi[j]) * p.Bm[j];
+        }
+        const double norm2 = p.mean2 + 2 * zm + zz;
+        const double inv = norm2 > 1e-30 ? 1.0 / std::sqrt(norm2) : 0.0;
+        double sq = 0, best_neg = -1e30;
+        for (int ph = 0; ph < p.phrases; ++ph) {
+            double s = p.mean_q[ph];
+            for (int j = 0; j < p.k; ++j) s += double(zi[j]) * p.Bq[size_t(ph) * p.k + j];
+            s *= inv;
+            if (ph == 0) sq = s;
+            else best_neg = std::max(best_neg, s);
+        }
+        // r = min over negatives of the pairwise softmax = sigmoid(10 (s_q - max s_neg)).
+        out[i] = float(p.phrases > 1 ? sigmoid(10.0 * (sq - best_neg)) : sigmoid(10.0 * sq));
+    });
+}
+
+SceneQueryResult query_scene(const Scene& scene, const QueryEmbeddings& e, const SceneQueryOptions& options) {
+    if (!scene.language) throw Error(Status::invalid_argument, "the scene has no language features (it was trained RGB-only)");
+    const SceneLanguage& lang = *scene.language;
+    if (e.dim != lang.codec.input_dim || e.query.size() != size_t(e.dim))
+        throw Error(Status::invalid_argument,
+                    fmt::format("query embedding is {}-d, the scene's language space is {}-d", e.dim, lang.codec.input_dim));
+    const VoxelScene& vs = scene.voxels;
+    const size_t n = vs.num_voxels();
+    const int k = lang.codec.latent_dim, channels = vs.fields.feature_dim;
+    const int levels = int(lang.levels.size());
+    SceneQueryResult r;
+
+    // 2D: render the latent maps, relevancy per level, LangSplat segmentation and localization.
+    int chosen = 0;  // index into lang.levels
+    if (options.camera) {
+        const Camera& cam = *options.camera;
+        validate_camera(cam, "query camera");
+        raster::RenderResult<float> fwd;
+        raster::render_forward(vs.grid, params_of(vs), cam, render_settings_for(vs), raster::channel_feature, fwd);
+        r.has_map = true;
+        r.width = cam.width;
+        r.height = cam.height;
+        const size_t pixels = size_t(cam.width) * cam.height;
+        std::vector<float> scores(levels);
+        for (int li = 0; li < levels; ++li) {
+            ImageF map(cam.width, cam.height, 1);
+            latent_relevancy(lang.codec, e, fwd.feature.data() + size_t(li) * k, pixels, size_t(channels), map.data.data());
+            r.level_maps.push_back(std::move(map));
+        }
+        std::vector<Segmentation> seg;
+        float best_score = -1e30f, best_loc = -1e30f;
+        for (int li = 0; li < levels; ++li) {
+            seg.push_back(segment(r.level_maps[li]));
+            if (seg.back().score > best_score) {
+                best_score = seg.back().score;
+                chosen = li;
+            }
+            const Localization loc = localize(r.level_maps[li]);
+            if (loc.score > best_loc && !loc.argmax_pixels.empty()) {
+                best_loc = loc.score;
+                r.best_x = loc.argmax_pixels.front().first;
+                r.best_y = loc.argmax_pixels.front().second;
+            }
+        }
+        r.level = lang.levels[chosen];
+        r.relevancy = r.level_maps[chosen];
+        r.mask = std::move(seg[chosen].mask);
+    }
+
+    // 3D: relevancy of every voxel's latent (the 2D protocol's level, or the best level per voxel).
+    r.voxel_relevancy.assign(n, 0.0f);
+    std::vector<float> level_relevancy(n);
+    for (int li = 0; li < levels; ++li) {
+        if (options.camera && li != chosen) continue;
+        latent_relevancy(lang.codec, e, vs.fields.feature.data() + size_t(li) * k, n, size_t(channels), level_relevancy.data());
+        for (size_t v = 0; v < n; ++v) r.voxel_relevancy[v] = std::max(r.voxel_relevancy[v], level_relevancy[v]);
+    }
+    const raster::RenderSettings settings = render_settings_for(vs);
+    std::vector<uint8_t> solid(n, 0);
+    float lo = 1.0f, hi = 0.0f;
+    for (size_t v = 0; v < n; ++v) {
+        double raw = 0;
+        for (int c = 0; c < 8; ++c) raw += vs.fields.density[vs.grid.corners[v * 8 + c]];
+        const double sigma = raster::exp_linear(raw / 8.0);
+        const double opacity = 1.0 - std::exp(-settings.density_scale * vs.grid.voxel_size(v) * sigma);
+        solid[v] = opacity >= options.min_opacity;
+        if (solid[v]) {
+            lo = std::min(lo, r.voxel_relevancy[v]);
+            hi = std::max(hi, r.voxel_relevancy[v]);
+        }
+    }
+    const float relative_floor = lo + options.relative_threshold * (hi - lo);
+    r.voxel_mask.assign(n, 0);
+    for (size_t v = 0; v < n; ++v)
+        r.voxel_mask[v] = solid[v] && r.voxel_relevancy[v] > options.voxel_threshold &&
+                          (options.relative_threshold <= 0 || r.voxel_relevancy[v] > relative_floor);
+    int count = 0;
+    const std::vector<int> label = connected_components(vs.grid, r.voxel_mask, &count);
+    r.instances.resize(count);
+    std::vector<double> volume(count, 0.0);
+    for (auto& inst : r.instances) {
+        inst.box_min = {1e300, 1e300, 1e300};
+        inst.box_max = {-1e300, -1e300, -1e300};
+    }
+    for (size_t v = 0; v < n; ++v) {
+        if (label[v] < 0) continue;
+        QueryInstance& inst = r.instances[label[v]];
+        const double size = vs.grid.voxel_size(v);
+        const Vec3d lo = vs.grid.voxel_min(v), hi = lo + Vec3d{size, size, size};
+        inst.box_min = {std::min(inst.box_min.x, lo.x), std::min(inst.box_min.y, lo.y), std::min(inst.box_min.z, lo.z)};
+        inst.box_max = {std::max(inst.box_max.x, hi.x), std::max(inst.box_max.y, hi.y), std::max(inst.box_max.z, hi.z)};
+        const double w = size * size * size;
+        inst.center = inst.center + vs.grid.voxel_center(v) * w;
+        volume[label[v]] += w;
+        inst.voxels += 1;
+        if (r.voxel_relevancy[v] > inst.peak_relevancy) {
+            inst.peak_relevancy = r.voxel_relevancy[v];
+            inst.peak_voxel = v;
+        }
+    }
+    for (int i = 0; i < count; ++i) r.instances[i].center = r.instances[i].center * (1.0 / volume[i]);
+    std::sort(r.instances.begin(), r.instances.end(), [](const QueryInstance& a, const QueryInstance& b) {
+        return a.peak_relevancy != b.peak_relevancy ? a.peak_relevancy > b.peak_relevancy : a.voxels > b.voxels;
+    });
+    return r;
+}
+
+void write_query_ply(const std::string& path, const Scene& scene, const SceneQueryResult& result) {
+    const VoxelScene& vs = scene.voxels;
+    if (result.voxel_mask.size() != vs.num_voxels())
+        throw Error(Status::invalid_argument, path + ": the query result belongs to another scene");
+    // Instance index per voxel, in the result's (sorted) instance order.
+    std::vector<int> instance(vs.num_voxels(), -1);
+    int count = 0;
+    const std::vector<int> label = connected_components(vs.grid, result.voxel_mask, &count);
+    std::vector<int> rank(count, -1);
+    for (size_t i = 0; i < result.instances.size(); ++i) {
+        const size_t pv = result.instances[i].peak_voxel;
+        if (pv < label.size() && label[pv] >= 0) rank[label[pv]] = int(i);
+    }
+    size_t points = 0;
+    for (size_t v = 0; v < vs.num_voxels(); ++v) {
+        if (!result.voxel_mask[v]) continue;
+        instance[v] = label[v] >= 0 ? rank[label[v]] : -1;
+        ++points;
+    }
+    std::string out = fmt::format(
+        "ply\nformat binary_little_endian 1.0\ncomment langsvr query result: matched voxel centres\n"
+        "element vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\n"
+        "property uchar green\nproperty uchar blue\nproperty float relevancy\nproperty int instance\nend_header\n",
+        points);
+    auto put = [&](const void* p, size_t size) { out.append(static_cast<const char*>(p), size); };
+    for (size_t v = 0; v < vs.num_voxels(); ++v) {
+        if (!result.voxel_mask[v]) continue;
+        const Vec3d c = vs.grid.voxel_center(v);
+        const float xyz[3] = {float(c.x), float(c.y), float(c.z)};
+        put(xyz, sizeof xyz);
+        for (int ch = 0; ch < 3; ++ch) {
+            // Degree-0 colour of the voxel (its view-independent part).
+            const double rgb = 0.5 + raster::kShC0 * vs.fields.sh[v * raster::kShCoeffStride + ch];
+            const uint8_t u = uint8_t(std::lround(std::clamp(rgb, 0.0, 1.0) * 255.0));
+            put(&u, 1);
+        }
+        put(&result.voxel_relevancy[v], sizeof(float));
+        const int32_t inst = instance[v];
+        put(&inst, sizeof inst);
+    }
+    write_file_atomically(path, out.data(), out.size());
+}
+
+}  // namespace langsvr::query

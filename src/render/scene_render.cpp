@@ -1,0 +1,26 @@
+// SPDX-License-Identifier: Apache-2.0
+#include "langsvr/render/scene_render.h"
+
+#include <algorithm>
+
+namespace langsvr {
+
+raster::RenderSettings render_settings_for(const VoxelScene& scene) {
+    raster::RenderSettings s;
+    s.sh_degree = scene.active_sh_degree;
+    if (scene.background >= 0) {
+        s.use_background = true;
+        s.background = {scene.background, scene.background, scene.background};
+    }
+    return s;
+}
+
+ImageF render_rgb(const VoxelScene& scene, const Camera& camera, const raster::RenderSettings& settings) {
+    raster::RenderResult<float> r;
+    raster::render_forward(scene.grid, params_of(scene), camera, settings, raster::channel_rgb, r);
+    ImageF img(camera.width, camera.height, 3);
+    for (size_t i = 0; i < img.data.size(); ++i) img.data[i] = std::clamp(r.rgb[i], 0.0f, 1.0f);
+    return img;
+}
+
+}  // namespace langsvr

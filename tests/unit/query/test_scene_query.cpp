@@ -1,0 +1,177 @@
+// SPDX-License-Identifier: Apache-2.0
+// Scene queries: latent-space relevancy equals decoding then relevancy, 3D masks and instances
+// on a hand-built scene, PLY output, and errors for scenes or embeddings that do not fit.
+#include <doctest/doctest.h>
+
+#include <cmath>
+#include <random>
+#include <vector>
+
+#include "langsvr/language/text_encoder.h"
+#include "langsvr/query/relevancy.h"
+#include "langsvr/query/scene_query.h"
+#include "langsvr/synth/lexicon_encoder.h"
+#include "langsvr/util/files.h"
+#include "test_support.h"
+
+using namespace langsvr;
+
+namespace {
+
+FeatureCodec random_codec(std::mt19937_64& rng, int dim, int k) {
+    std::normal_distribution<double> g(0, 1);
+    std::vector<float> rows(size_t(200) * dim);
+    for (float& v : rows) v = float(g(rng));
+    return fit_pca_codec(rows.data(), 200, dim, k);
+}
+
+query::QueryEmbeddings random_embeddings(std::mt19937_64& rng, int dim) {
+    std::normal_distribution<double> g(0, 1);
+    query::QueryEmbeddings e;
+    e.dim = dim;
+    auto unit = [&] {
+        std::vector<float> v(dim);
+        double n = 0;
+        for (float& x : v) {
+            x = float(g(rng));
+            n += double(x) * x;
+        }
+        for (float& x : v) x = float(x / std::sqrt(n));
+        return v;
+    };
+    e.query = unit();
+    for (int i = 0; i < 4; ++i) {
+        const auto n = unit();
+        e.negatives.insert(e.negatives.end(), n.begin(), n.end());
+    }
+    return e;
+}
+
+/// A 4^3 dense scene whose voxels are opaque where `solid` says, with features encoding `vec`
+/// there and `other` elsewhere (empty voxels next to solid ones share their corners, so they are
+/// partly opaque too: their features must say something else).
+Scene block_scene(const FeatureCodec& codec, const std::vector<float>& vec, const std::vector<uint8_t>& solid,
+                  const std::vector<float>& other) {
+    Scene s;
+    s.voxels.grid = Grid::dense({0, 0, 0}, 1.0, 2);
+    reset_fields(s.voxels, codec.latent_dim);
+    s.voxels.inside_extent = 1.0;
+    std::vector<float> z(codec.latent_dim), z_other(codec.latent_dim), corner_density(s.voxels.num_voxels() * 8, -10.0f);
+    codec.encode(vec.data(), z.data());
+    codec.encode(other.data(), z_other.data());
+    for (size_t v = 0; v < s.voxels.num_voxels(); ++v) {
+        const std::vector<float>& zv = solid[v] ? z : z_other;
+        std::copy(zv.begin(), zv.end(), s.voxels.fields.feature.begin() + v * codec.latent_dim);
+        if (!solid[v]) continue;
+        for (int c = 0; c < 8; ++c) corner_density[v * 8 + c] = 5.0f;
+    }
+    s.voxels.fields.density = average_into_points(s.voxels.grid, corner_density);
+    // Corners shared with empty voxels were averaged down; keep solid voxels solid.
+    for (size_t v = 0; v < s.voxels.num_voxels(); ++v)
+        if (solid[v])
+            for (int c = 0; c < 8; ++c) s.voxels.fields.density[s.voxels.grid.corners[v * 8 + c]] = 5.0f;
+    SceneLanguage lang;
+    lang.codec = codec;
+    lang.levels = {2};
+    lang.text_encoder = {"lexicon", "", codec.input_dim, 0};
+    s.language = lang;
+    return s;
+}
+
+}  // namespace
+
+TEST_CASE("scene query: latent relevancy equals decode + relevancy on fresh random data") {
+    std::mt19937_64 rng(21);
+    for (int trial = 0; trial < 3; ++trial) {
+        const int dim = 48, k = 6;
+        const FeatureCodec codec = random_codec(rng, dim, k);
+        const query::QueryEmbeddings e = random_embeddings(rng, dim);
+        std::normal_distribution<double> g(0, 2);
+        const size_t count = 100, stride = 9;  // latent blocks inside wider rows
+        std::vector<float> z(count * stride);
+        for (float& v : z) v = float(g(rng));
+        std::vector<float> fast(count), slow(count), decoded(count * dim);
+        query::latent_relevancy(codec, e, z.data(), count, stride, fast.data());
+        for (size_t i = 0; i < count; ++i) codec.decode(z.data() + i * stride, decoded.data() + i * dim);
+        query::relevancy(decoded.data(), count, dim, e.query.data(), e.negatives.data(), 4, slow.data());
+        for (size_t i = 0; i < count; ++i) CHECK(fast[i] == doctest::Approx(slow[i]).epsilon(1e-4));
+    }
+}
+
+TEST_CASE("scene query: the 3D mask keeps relevant opaque voxels and groups them into instances") {
+    // 512-d word vectors: unrelated words have |cos| ~ 0.04, so an unrelated query stays far
+    // below the 0.9 threshold used here (sigmoid(10 * 0.2) = 0.88) while the encoded word gives ~1.
+    const synth::LexiconTextEncoder lex(512);
+    std::mt19937_64 rng(22);
+    // The codec spans the two words' directions (and noise), so both are representable.
+    std::vector<float> rows;
+    std::normal_distribution<double> g(0, 0.05);
+    for (int i = 0; i < 100; ++i)
+        for (const char* w : {"ball", "mug", "wall"}) {
+            std::vector<float> v = lex.encode(w);
+            for (float& x : v) x += float(g(rng));
+            rows.insert(rows.end(), v.begin(), v.end());
+        }
+    const FeatureCodec codec = fit_pca_codec(rows.data(), 300, 512, 4);
+    // Two separated groups of "ball" voxels (corners of the 4^3 block) plus empty space.
+    std::vector<uint8_t> solid(64, 0);
+    Scene probe;
+    probe.voxels.grid = Grid::dense({0, 0, 0}, 1.0, 2);
+    for (size_t v = 0; v < 64; ++v) {
+        const Vec3d c = probe.voxels.grid.voxel_center(v);
+        solid[v] = (c.x < -0.2 && c.y < -0.2 && c.z < -0.2) || (c.x > 0.2 && c.y > 0.2 && c.z > 0.2 && c.x > 0.3);
+    }
+    const Scene scene = block_scene(codec, lex.encode("ball"), solid, lex.encode("wall"));
+    const auto encoder = make_text_encoder(scene.language->text_encoder, {});
+    query::SceneQueryOptions strict;
+    strict.voxel_threshold = 0.9f;
+    const query::SceneQueryResult ball = query::query_scene(scene, query::embed_text(*encoder, "ball"), strict);
+    CHECK_FALSE(ball.has_map);
+    size_t masked = 0;
+    for (size_t v = 0; v < 64; ++v) {
+        CHECK(bool(ball.voxel_mask[v]) == bool(solid[v]));
+        masked += ball.voxel_mask[v];
+    }
+    CHECK(masked > 0);
+    CHECK(ball.instances.size() == 2);
+    for (const auto& inst : ball.instances) {
+        CHECK(inst.box_min.x < inst.box_max.x);
+        CHECK(inst.peak_relevancy > 0.5f);
+    }
+    const query::SceneQueryResult mug = query::query_scene(scene, query::embed_text(*encoder, "mug"), strict);
+    for (size_t v = 0; v < 64; ++v) CHECK(mug.voxel_mask[v] == 0);
+    CHECK(mug.instances.empty());
+
+    // A camera gives a map of its size with the protocol's outputs.
+    query::SceneQueryOptions o;
+    o.camera = Camera::look_at({0, -2.5, 0.3}, {0, 0, 0}, {0, 0, 1}, 40, 30, 0.9);
+    const query::SceneQueryResult r = query::query_scene(scene, query::embed_text(*encoder, "ball"), o);
+    REQUIRE(r.has_map);
+    CHECK(r.relevancy.width == 40);
+    CHECK(r.mask.data.size() == 40 * 30);
+    CHECK(r.level == 2);
+    CHECK(r.best_x >= 0);
+
+    // The PLY lists exactly the masked voxels.
+    const test::TempDir dir;
+    const std::string path = dir.file("query.ply");
+    query::write_query_ply(path, scene, ball);
+    const std::string ply = read_file_text(path);
+    CHECK(ply.find("element vertex " + std::to_string(masked) + "\n") != std::string::npos);
+    const size_t header = ply.find("end_header\n") + 11;
+    CHECK(ply.size() - header == masked * (12 + 3 + 4 + 4));
+}
+
+TEST_CASE("scene query: scenes without language and embeddings of the wrong width are refused") {
+    std::mt19937_64 rng(23);
+    const FeatureCodec codec = random_codec(rng, 32, 4);
+    Scene scene = block_scene(codec, std::vector<float>(32, 0.1f), std::vector<uint8_t>(64, 1), std::vector<float>(32, 0.1f));
+    query::QueryEmbeddings e = random_embeddings(rng, 16);
+    CHECK_THROWS_WITH_AS(query::query_scene(scene, e, {}), doctest::Contains("16-d"), Error);
+    scene.language.reset();
+    CHECK_THROWS_WITH_AS(query::query_scene(scene, random_embeddings(rng, 32), {}), doctest::Contains("no language"), Error);
+    const auto lexicon = make_text_encoder({"lexicon", "", 32, 0}, {});
+    CHECK_THROWS_AS(query::embed_vector(*lexicon, e.query.data(), 16), Error);
+    CHECK_THROWS_WITH_AS(make_text_encoder({"clip", "ViT-B-16", 512, 0}, {}), doctest::Contains("CLIP text model path"), Error);
+    CHECK_THROWS_AS(make_text_encoder({}, {}), Error);
+}

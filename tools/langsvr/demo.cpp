@@ -1,0 +1,215 @@
+// SPDX-License-Identifier: Apache-2.0
+// `langsvr demo`: the README's main job on the built-in procedural room. Trains RGB and language
+// jointly, saves scene.lsvr, reloads it, renders held-out and novel views, answers two text
+// queries in 2D (relevancy PNG) and 3D (PLY of the matching voxels) and scores the scene:
+// held-out PSNR/SSIM, segmentation mIoU and localization accuracy by the LangSplat protocol.
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <map>
+#include <nlohmann/json.hpp>
+
+#include "cli_args.h"
+#include "commands.h"
+#include "langsvr/image.h"
+#include "langsvr/io/lsvr_file.h"
+#include "langsvr/language/text_encoder.h"
+#include "langsvr/query/ovs_labels.h"
+#include "langsvr/query/relevancy.h"
+#include "langsvr/query/scene_query.h"
+#include "langsvr/synth/procedural_scene.h"
+#include "langsvr/train/data_source.h"
+#include "langsvr/train/train_options_io.h"
+#include "langsvr/train/trainer.h"
+#include "langsvr/util/files.h"
+
+namespace fs = std::filesystem;
+
+namespace langsvr::cli {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double seconds_since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+
+/// Per category of one labelled view: the union of its objects' visible pixels and their boxes.
+std::vector<query::OvsCategory> categories_of(const std::vector<synth::EvalLabel>& labels, int width, int height) {
+    std::map<std::string, size_t> index;
+    std::vector<query::OvsCategory> out;
+    for (const synth::EvalLabel& l : labels) {
+        auto [it, added] = index.emplace(l.category, out.size());
+        if (added) out.push_back({l.category, ImageT<uint8_t>(width, height, 1, 0), {}});
+        query::OvsCategory& c = out[it->second];
+        for (size_t p = 0; p < l.mask.data.size(); ++p) c.mask.data[p] |= l.mask.data[p];
+        c.boxes.push_back({l.x0, l.y0, l.x1, l.y1});
+    }
+    return out;
+}
+
+struct OvsScore {
+    double miou = 0, accuracy = 0;
+    int pairs = 0;
+};
+
+/// LangSplat's protocol over the labelled views: every category annotated in a view is queried
+/// in that view; IoU of the chosen level's mask and a localization hit per (view, category).
+/// Each view's latent maps are rendered once and shared by its categories.
+OvsScore score_ovs(const Scene& scene, const synth::SynthScene& synth, const TextEncoder& encoder) {
+    OvsScore s;
+    const SceneLanguage& lang = *scene.language;
+    const int k = lang.codec.latent_dim, channels = scene.voxels.fields.feature_dim;
+    std::map<std::string, query::QueryEmbeddings> embeddings;
+    for (size_t v = 0; v < synth.eval_views.size(); ++v) {
+        const Camera& cam = synth.eval_views[v].camera;
+        raster::RenderResult<float> fwd;
+        raster::render_forward(scene.voxels.grid, params_of(scene.voxels), cam, render_settings_for(scene.voxels),
+                               raster::channel_feature, fwd);
+        const size_t pixels = size_t(cam.width) * cam.height;
+        for (const query::OvsCategory& c : categories_of(synth.eval_labels[v], cam.width, cam.height)) {
+            auto it = embeddings.find(c.category);
+            if (it == embeddings.end()) it = embeddings.emplace(c.category, query::embed_text(encoder, c.category)).first;
+            std::vector<ImageF> level_maps;
+            for (size_t li = 0; li < lang.levels.size(); ++li) {
+                ImageF map(cam.width, cam.height, 1);
+                query::latent_relevancy(lang.codec, it->second, fwd.feature.data() + li * k, pixels, size_t(channels), map.data.data());
+                level_maps.push_back(std::move(map));
+            }
+            const query::QueryEvaluation e = query::evaluate_query(level_maps, c.mask, c.boxes);
+            s.miou += e.iou;
+            s.accuracy += e.hit ? 1 : 0;
+            s.pairs += 1;
+        }
+    }
+    if (s.pairs) {
+        s.miou /= s.pairs;
+        s.accuracy /= s.pairs;
+    }
+    return s;
+}
+
+}  // namespace
+
+int cmd_demo(int argc, char** argv) {
+    const Args args(argc, argv, 2,
+                    {.values = {"out", "iterations", "seed", "views", "width", "height", "eval-size", "threads", "query"}, .flags = {}, .repeated = {"set"}});
+    const fs::path out = args.get("out", "langsvr-demo");
+    const int iterations = int(args.get_int("iterations", 1500, 1));
+    const auto start = Clock::now();
+    fs::create_directories(out);
+
+    synth::SynthOptions so;
+    so.seed = uint64_t(args.get_int("seed", 1, 0, 9223372036854775807LL));
+    so.num_views = int(args.get_int("views", 24, 2));
+    so.width = int(args.get_int("width", 128, 16, 4096));
+    so.height = int(args.get_int("height", 128, 16, 4096));
+    // Labelled views at 512x512: the protocol's 30x30 smoothing box needs images of that order.
+    so.eval_width = so.eval_height = int(args.get_int("eval-size", 512, 16, 4096));
+    fmt::print("[1/6] building the procedural room (seed {}, {} views at {}x{}, {} labelled novel views at {}x{}) ...\n", so.seed,
+               so.num_views, so.width, so.height, so.num_eval_views, so.eval_width, so.eval_height);
+    std::fflush(stdout);
+    const synth::SynthScene synth = synth::make_synth_scene(so);
+    const Dataset& data = synth.dataset;
+
+    TrainOptions o = default_train_options(data, iterations);
+    o.seed = so.seed;
+    o.log_every = std::max(1, iterations / 15);
+    for (const std::string& assignment : args.get_all("set")) set_train_option(o, assignment);
+    fmt::print("[2/6] training RGB + {}-d language jointly, {} iterations on {} views ...\n", o.feature_dim, iterations, data.train.size());
+    std::fflush(stdout);
+    Trainer trainer(data, o);
+    trainer.run([](const TrainProgress& p) {
+        fmt::print("  iter {:5d}/{}  loss {:.4f}  psnr {:5.2f}  voxels {:7d}  {:5.0f}s, eta {:4.0f}s{}\n", p.iteration, p.total, p.loss, p.psnr,
+                   p.voxels, p.elapsed_seconds, p.eta_seconds, p.event.empty() ? "" : "  " + p.event);
+        std::fflush(stdout);
+        return true;
+    });
+    const double train_seconds = trainer.state().elapsed_seconds;
+
+    const fs::path scene_path = out / "scene.lsvr";
+    write_scene_file(scene_path.string(), trainer.export_scene());
+    const Scene scene = read_scene_file(scene_path.string());
+    fmt::print("[3/6] saved and reloaded {} ({:.1f} MB, {} voxels)\n", scene_path.string(), double(fs::file_size(scene_path)) / 1e6,
+               scene.voxels.num_voxels());
+
+    const raster::RenderSettings settings = render_settings_for(scene.voxels);
+    const EvalResult heldout = evaluate_views(scene.voxels, data.test, settings);
+    for (size_t i = 0; i < synth.eval_views.size(); ++i)
+        write_png((out / fmt::format("novel_{:02d}.png", i)).string(), to_image8(render_rgb(scene.voxels, synth.eval_views[i].camera, settings)));
+    fmt::print("[4/6] held-out views: PSNR {:.2f} dB, SSIM {:.4f}; wrote {} novel views novel_*.png\n", heldout.psnr, heldout.ssim,
+               synth.eval_views.size());
+
+    const std::unique_ptr<TextEncoder> encoder = make_text_encoder(scene.language->text_encoder, {});
+    std::vector<std::string> texts = args.get_all("query");
+    if (texts.empty()) texts = {"glass of water", "red ball"};
+    fmt::print("[5/6] text queries (encoder: {}):\n", encoder->name());
+    nlohmann::json queries = nlohmann::json::array();
+    const Camera& qcam = synth.eval_views.empty() ? data.test.at(0).camera : synth.eval_views[0].camera;
+    const Image8 view_rgb = to_image8(render_rgb(scene.voxels, qcam, settings));
+    for (size_t qi = 0; qi < texts.size(); ++qi) {
+        const std::string& text = texts[qi];
+        query::SceneQueryOptions qo;
+        qo.camera = qcam;
+        const query::SceneQueryResult r = query::query_scene(scene, query::embed_text(*encoder, text), qo);
+        const std::string stem = fmt::format("query_{}", qi);
+        // Relevancy 0.5 (as close to the query as to a canonical negative) shows the photo,
+        // 1 full heat.
+        ImageF heat = r.relevancy;
+        for (float& h : heat.data) h = std::clamp(2.0f * h - 1.0f, 0.0f, 1.0f);
+        write_png((out / (stem + "_relevancy.png")).string(), overlay_heat(view_rgb, heat));
+        query::write_query_ply((out / (stem + "_voxels.ply")).string(), scene, r);
+        nlohmann::json j = {{"text", text}, {"best_pixel", {r.best_x, r.best_y}}, {"instances", r.instances.size()}};
+        std::string where = "no voxel above the threshold";
+        if (!r.instances.empty()) {
+            const query::QueryInstance& b = r.instances[0];
+            where = fmt::format("box ({:.2f}, {:.2f}, {:.2f})-({:.2f}, {:.2f}, {:.2f}) m, centre ({:.2f}, {:.2f}, {:.2f}), {} voxels",
+                                b.box_min.x, b.box_min.y, b.box_min.z, b.box_max.x, b.box_max.y, b.box_max.z, b.center.x, b.center.y,
+                                b.center.z, b.voxels);
+            j["box_min"] = {b.box_min.x, b.box_min.y, b.box_min.z};
+            j["box_max"] = {b.box_max.x, b.box_max.y, b.box_max.z};
+            j["center"] = {b.center.x, b.center.y, b.center.z};
+        }
+        // The truth, where the text names an object of the room.
+        for (const synth::SynthObject& obj : synth.objects)
+            if (obj.label == text) {
+                where += fmt::format("; true box ({:.2f}, {:.2f}, {:.2f})-({:.2f}, {:.2f}, {:.2f})", obj.bbox_min.x, obj.bbox_min.y,
+                                     obj.bbox_min.z, obj.bbox_max.x, obj.bbox_max.y, obj.bbox_max.z);
+                j["true_box_min"] = {obj.bbox_min.x, obj.bbox_min.y, obj.bbox_min.z};
+                j["true_box_max"] = {obj.bbox_max.x, obj.bbox_max.y, obj.bbox_max.z};
+            }
+        fmt::print("  \"{}\": best pixel ({}, {}); 3D: {}\n    wrote {}_relevancy.png, {}_voxels.ply\n", text, r.best_x, r.best_y, where, stem,
+                   stem);
+        queries.push_back(j);
+    }
+
+    const OvsScore ovs = score_ovs(scene, synth, *encoder);
+    fmt::print("[6/6] open-vocabulary scores over {} (view, category) pairs (LangSplat protocol): mIoU {:.1f}%, localization {:.1f}%\n",
+               ovs.pairs, 100 * ovs.miou, 100 * ovs.accuracy);
+
+    const nlohmann::json result = {{"program", "langsvr demo"},
+                                   {"seed", so.seed},
+                                   {"views", so.num_views},
+                                   {"width", so.width},
+                                   {"height", so.height},
+                                   {"iterations", iterations},
+                                   {"train_seconds", train_seconds},
+                                   {"total_seconds", seconds_since(start)},
+                                   {"voxels", scene.voxels.num_voxels()},
+                                   {"psnr", heldout.psnr},
+                                   {"ssim", heldout.ssim},
+                                   {"ovs_pairs", ovs.pairs},
+                                   {"miou", ovs.miou},
+                                   {"localization_accuracy", ovs.accuracy},
+                                   {"queries", queries},
+                                   {"options", train_options_to_json(o)}};
+    const std::string text = result.dump(2) + "\n";
+    write_file_atomically((out / "demo.json").string(), text.data(), text.size());
+    fmt::print("\ndone in {:.0f} s (training {:.0f} s): PSNR {:.2f} dB, mIoU {:.1f}%, localization {:.1f}%; results in {}\n",
+               seconds_since(start), train_seconds, heldout.psnr, 100 * ovs.miou, 100 * ovs.accuracy, out.string());
+    return 0;
+}
+
+}  // namespace langsvr::cli
