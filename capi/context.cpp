@@ -134,7 +134,7 @@ LANGSVR_API langsvr_status langsvr_camera_look_at(langsvr_camera* out, const dou
                                                   const double up[3], int32_t width, int32_t height, double fov_x_degrees) {
     LANGSVR_API_BEGIN
     LANGSVR_CHECK_ARG(out && eye && target && up, "a pointer argument is NULL");
-    LANGSVR_CHECK_ARG(width > 0 && height > 0 && width <= 65536 && height <= 65536, "width and height must be in 1..65536");
+    LANGSVR_CHECK_ARG(width > 0 && height > 0 && width <= 65535 && height <= 65535, "width and height must be in 1..65535");
     LANGSVR_CHECK_ARG(fov_x_degrees > 0 && fov_x_degrees < 180, "fov_x_degrees must be in (0, 180)");
     const Vec3d e{eye[0], eye[1], eye[2]}, t{target[0], target[1], target[2]}, u{up[0], up[1], up[2]};
     const Camera cam = Camera::look_at(e, t, u, width, height, fov_x_degrees * M_PI / 180.0);

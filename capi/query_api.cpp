@@ -16,7 +16,7 @@ langsvr_query_options default_query_options() {
     o.camera = nullptr;
     o.voxel_threshold = 0.5f;
     o.min_opacity = 0.1f;
-    o.relative_threshold = 0.7f;
+    o.relative_threshold = 0.5f;
     return o;
 }
 

@@ -101,15 +101,17 @@ LANGSVR_API langsvr_status langsvr_train(langsvr_scene** out, langsvr_context* c
     TrainOptions t = default_train_options(data, o.iterations);
     t.seed = o.seed;
     if (o.feature_dim >= 0) t.feature_dim = o.feature_dim;
-    for (uint32_t i = 0; i < o.num_overrides; ++i) {
-        LANGSVR_CHECK_ARG(o.overrides[i], fmt::format("overrides[{}] is NULL", i));
-        set_train_option(t, o.overrides[i]);
-    }
     if (o.checkpoint_path) {
         t.checkpoint_path = o.checkpoint_path;
         t.checkpoint_every = o.checkpoint_every;
     }
     t.log_every = std::max(1, o.progress_every);
+    // Overrides come last, so they win over the struct's fields (a changed "iterations" keeps
+    // the preset's learning rates of o.iterations).
+    for (uint32_t i = 0; i < o.num_overrides; ++i) {
+        LANGSVR_CHECK_ARG(o.overrides[i], fmt::format("overrides[{}] is NULL", i));
+        set_train_option(t, o.overrides[i]);
+    }
     Trainer trainer(data, t);
     if (o.resume && o.checkpoint_path && std::filesystem::exists(o.checkpoint_path)) trainer.load_checkpoint(o.checkpoint_path);
     trainer.run([&](const TrainProgress& p) { return bridge.report("training", p); });

@@ -7,7 +7,7 @@
  *  - Every function that can fail returns a langsvr_status: LANGSVR_OK (0) or a negative code.
  *    On failure, langsvr_last_error() holds a message for the calling thread (never NULL; valid
  *    until the next langsvr call on that thread). No exception or abort crosses this ABI.
- *  - Out-parameters come first and are named out. Objects returned through `**out` carry one
+ *  - Functions that create an object take it as their first parameter, `out`. Objects returned through `**out` carry one
  *    reference owned by the caller; release it with the matching _release (NULL is a no-op).
  *    A scene retains its context and a query result retains its scene, so handles may be
  *    released in any order.
@@ -48,8 +48,8 @@ typedef int32_t langsvr_status;
 #define LANGSVR_OK 0
 #define LANGSVR_ERROR (-1)                  /**< anything else; see langsvr_last_error() */
 #define LANGSVR_ERROR_INVALID_ARGUMENT (-2) /**< a NULL handle, a bad value or option */
-#define LANGSVR_ERROR_OUT_OF_MEMORY (-3)    /**< an allocation or a voxel/memory budget failed */
-#define LANGSVR_ERROR_NOT_FOUND (-4)        /**< no match, no such camera or option */
+#define LANGSVR_ERROR_OUT_OF_MEMORY (-3)    /**< an allocation failed */
+#define LANGSVR_ERROR_NOT_FOUND (-4)        /**< no match, no such camera or instance index */
 #define LANGSVR_ERROR_UNSUPPORTED (-5)      /**< not in this build (e.g. CUDA), or not configured */
 #define LANGSVR_ERROR_VERSION (-6)          /**< bad struct_size, or a file of another major version */
 #define LANGSVR_ERROR_IO (-7)               /**< a file could not be read or written */
@@ -87,16 +87,21 @@ typedef int32_t (*langsvr_encode_text_fn)(void* payload, const char* text_utf8, 
 typedef struct langsvr_context_options {
     uint32_t struct_size;   /**< sizeof(langsvr_context_options) */
     int32_t backend;        /**< LANGSVR_BACKEND_* (default AUTO) */
-    /** CPU threads; 0: LANGSVR_NUM_THREADS or all cores. Process-wide: it takes effect only if no
-     *  work has run yet in this process (otherwise the log receives a warning). */
+    /** CPU threads; 0: LANGSVR_NUM_THREADS or all cores. Process-wide and fixed by the first
+     *  context created (or the first work done): later contexts asking for another count keep
+     *  the fixed one and send a warning to their log. */
     int32_t num_threads;
     int32_t cuda_device;    /**< -1: the current device */
-    /** Receives every error and progress message; may be NULL. Called from any thread. */
+    /** Receives the messages of failed calls on this context and its scenes (scene load and
+     *  save, rendering, queries, training) and informational messages; may be NULL. Called from
+     *  the thread that made the call. */
     void (*log_fn)(void* payload, int32_t level, const char* message);
     void* log_payload;
-    /** Path of CLIP text weights (safetensors) for scenes whose features are CLIP's; may be NULL. */
+    /** Path of CLIP text weights (safetensors) for scenes whose features are CLIP's; may be NULL.
+     *  Reserved: the native CLIP text encoder is not built yet, so such scenes need encode_text. */
     const char* clip_model_path;
-    /** Optional text encoder used for scenes whose metadata names no built-in one; may be NULL. */
+    /** Optional text encoder, used for every scene whose features are not the built-in lexicon
+     *  encoder's (CLIP scenes, or scenes naming no encoder); may be NULL. */
     langsvr_encode_text_fn encode_text;
     void* encode_text_payload;
     int32_t encode_text_dim; /**< output width of encode_text (512 for CLIP ViT-B/16) */
@@ -198,17 +203,18 @@ typedef struct langsvr_query_options {
     /** Voxels that are nearly empty are left out of 3D answers: the minimum opacity across the
      *  voxel's width at its mean density (default 0.1). */
     float min_opacity;
-    /** Relative threshold, as the 2D protocol's: a voxel also needs (r - min) / (max - min) above
-     *  this, min and max over the non-empty voxels (default 0.7; 0 turns it off). */
+    /** Relative threshold: a voxel also needs its relevancy logit log(r / (1 - r)) above
+     *  min + relative_threshold * (max - min), over the non-empty voxels (default 0.5; 0 turns it
+     *  off). On the logit scale weakly related voxels stay apart from the object itself. */
     float relative_threshold;
 } langsvr_query_options;
 
 LANGSVR_API langsvr_status langsvr_query_options_init(langsvr_query_options* options, uint32_t struct_size);
 
 /** Relevancy of `text_utf8` over the scene: the text is encoded with the scene's text encoder
- *  (the built-in lexicon encoder for procedural scenes; CLIP if the scene names it and the
- *  context has a CLIP model path; else the context's encode_text callback). UNSUPPORTED with a
- *  message naming what to configure if no encoder applies. */
+ *  (the built-in lexicon encoder for procedural scenes, otherwise the context's encode_text
+ *  callback; the native CLIP encoder is not built yet). UNSUPPORTED with a message naming what
+ *  to configure if no encoder applies. */
 LANGSVR_API langsvr_status langsvr_query_text(langsvr_query_result** out, const langsvr_scene* scene, const char* text_utf8,
                                               const langsvr_query_options* options);
 /** The same for a caller-supplied embedding of embedding_dim floats (normalized here). The

@@ -38,7 +38,8 @@ struct Scene {
     VoxelScene voxels;
     std::optional<SceneLanguage> language;
     std::vector<SceneCamera> cameras;
-    /// Free-form facts: "source" (dataset), "training_options", "created_utc", "library_version".
+    /// Free-form facts; trained scenes carry "source" (dataset), "training_options",
+    /// "iterations_done", "library_version" and "created_utc".
     nlohmann::json metadata = nlohmann::json::object();
 
     /// Throws Error(internal) if the fields, the codec and the levels disagree.

@@ -60,8 +60,8 @@ std::unique_ptr<TextEncoder> make_text_encoder(const TextEncoderId& id, const Te
     if (id.kind == "clip") {
         if (settings.clip_model_path.empty())
             throw Error(Status::unsupported,
-                        fmt::format("this scene's features are CLIP {} embeddings: set a CLIP text model path "
-                                    "(langsvr_context_options.clip_model_path, or --clip-model) or a text encoder callback",
+                        fmt::format("this scene's features are CLIP {} embeddings and the native CLIP text encoder is not "
+                                    "built yet: pass a text encoder callback (langsvr_context_options.encode_text)",
                                     id.model.empty() ? std::string("ViT-B-16") : id.model));
         throw Error(Status::unsupported, "the native CLIP text encoder is not built yet: pass a text encoder callback (langsvr_context_options.encode_text)");
     }

@@ -227,8 +227,15 @@ SceneQueryResult query_scene(const Scene& scene, const QueryEmbeddings& e, const
         for (size_t v = 0; v < n; ++v) r.voxel_relevancy[v] = std::max(r.voxel_relevancy[v], level_relevancy[v]);
     }
     const raster::RenderSettings settings = render_settings_for(vs);
+    // The relative rule works on the relevancy logit (10 x the similarity margin over the closest
+    // negative): relevancy itself saturates near 1, which would let weakly related voxels (a
+    // floor patch seen through a few inconsistent masks) pass as easily as the object itself.
+    auto logit = [](float rel) {
+        const double p = std::clamp(double(rel), 1e-7, 1.0 - 1e-7);
+        return std::log(p / (1.0 - p));
+    };
     std::vector<uint8_t> solid(n, 0);
-    float lo = 1.0f, hi = 0.0f;
+    double lo = 1e300, hi = -1e300;
     for (size_t v = 0; v < n; ++v) {
         double raw = 0;
         for (int c = 0; c < 8; ++c) raw += vs.fields.density[vs.grid.corners[v * 8 + c]];
@@ -236,15 +243,15 @@ SceneQueryResult query_scene(const Scene& scene, const QueryEmbeddings& e, const
         const double opacity = 1.0 - std::exp(-settings.density_scale * vs.grid.voxel_size(v) * sigma);
         solid[v] = opacity >= options.min_opacity;
         if (solid[v]) {
-            lo = std::min(lo, r.voxel_relevancy[v]);
-            hi = std::max(hi, r.voxel_relevancy[v]);
+            lo = std::min(lo, logit(r.voxel_relevancy[v]));
+            hi = std::max(hi, logit(r.voxel_relevancy[v]));
         }
     }
-    const float relative_floor = lo + options.relative_threshold * (hi - lo);
+    const double relative_floor = lo + options.relative_threshold * (hi - lo);
     r.voxel_mask.assign(n, 0);
     for (size_t v = 0; v < n; ++v)
         r.voxel_mask[v] = solid[v] && r.voxel_relevancy[v] > options.voxel_threshold &&
-                          (options.relative_threshold <= 0 || r.voxel_relevancy[v] > relative_floor);
+                          (options.relative_threshold <= 0 || logit(r.voxel_relevancy[v]) > relative_floor);
     int count = 0;
     const std::vector<int> label = connected_components(vs.grid, r.voxel_mask, &count);
     r.instances.resize(count);

@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <ctime>
 #include <cmath>
 #include <numeric>
 #include <random>
@@ -176,6 +177,12 @@ Scene Trainer::export_scene() const {
     out.metadata["library_version"] = LANGSVR_VERSION_STRING;
     out.metadata["iterations_done"] = m_state.iteration;
     out.metadata["training_options"] = train_options_to_json(m_options);
+    const std::time_t now = std::time(nullptr);
+    std::tm tm{};
+    gmtime_r(&now, &tm);
+    char stamp[32];
+    std::strftime(stamp, sizeof stamp, "%Y-%m-%dT%H:%M:%SZ", &tm);
+    out.metadata["created_utc"] = stamp;
     return out;
 }
 

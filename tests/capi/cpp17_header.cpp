@@ -16,7 +16,7 @@ int langsvr_cpp17_usage(const char* path) {
         api::Context ctx = api::Context::create(LANGSVR_BACKEND_CPU);
         api::TrainOptions t;
         t.iterations = 2;
-        t.option_overrides = {"lr_sh=0.01"};
+        t.option_overrides = {"lr_sh0=0.01"};
         t.on_progress = [](const langsvr_progress& p) { return p.iteration < 10; };
         api::Scene trained = ctx.train("synth", t);
         api::Scene scene = ctx.load(path);

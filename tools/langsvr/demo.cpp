@@ -53,12 +53,17 @@ std::vector<query::OvsCategory> categories_of(const std::vector<synth::EvalLabel
 struct OvsScore {
     double miou = 0, accuracy = 0;
     int pairs = 0;
+    struct Category {
+        double iou = 0;
+        int hits = 0, pairs = 0;
+    };
+    std::map<std::string, Category> per_category;
 };
 
 /// LangSplat's protocol over the labelled views: every category annotated in a view is queried
 /// in that view; IoU of the chosen level's mask and a localization hit per (view, category).
 /// Each view's latent maps are rendered once and shared by its categories.
-OvsScore score_ovs(const Scene& scene, const synth::SynthScene& synth, const TextEncoder& encoder) {
+OvsScore score_ovs(const Scene& scene, const synth::SynthScene& synth, const TextEncoder& encoder, bool verbose) {
     OvsScore s;
     const SceneLanguage& lang = *scene.language;
     const int k = lang.codec.latent_dim, channels = scene.voxels.fields.feature_dim;
@@ -79,9 +84,20 @@ OvsScore score_ovs(const Scene& scene, const synth::SynthScene& synth, const Tex
                 level_maps.push_back(std::move(map));
             }
             const query::QueryEvaluation e = query::evaluate_query(level_maps, c.mask, c.boxes);
+            if (verbose) {
+                const query::Segmentation seg = query::segment(level_maps[0]);
+                size_t predicted = 0, truth = 0;
+                for (size_t p = 0; p < pixels; ++p) predicted += seg.mask.data[p], truth += c.mask.data[p];
+                fmt::print("    view {} {:<16} IoU {:5.1f}%  {}  predicted {} px, true {} px\n", v, c.category, 100 * e.iou,
+                           e.hit ? "hit " : "miss", predicted, truth);
+            }
             s.miou += e.iou;
             s.accuracy += e.hit ? 1 : 0;
             s.pairs += 1;
+            OvsScore::Category& cat = s.per_category[c.category];
+            cat.iou += e.iou;
+            cat.hits += e.hit;
+            cat.pairs += 1;
         }
     }
     if (s.pairs) {
@@ -95,7 +111,7 @@ OvsScore score_ovs(const Scene& scene, const synth::SynthScene& synth, const Tex
 
 int cmd_demo(int argc, char** argv) {
     const Args args(argc, argv, 2,
-                    {.values = {"out", "iterations", "seed", "views", "width", "height", "eval-size", "threads", "query"}, .flags = {}, .repeated = {"set"}});
+                    {.values = {"out", "iterations", "seed", "views", "width", "height", "eval-size", "threads", "query", "scene"}, .flags = {"verbose"}, .repeated = {"set"}});
     const fs::path out = args.get("out", "langsvr-demo");
     const int iterations = int(args.get_int("iterations", 1500, 1));
     const auto start = Clock::now();
@@ -118,20 +134,28 @@ int cmd_demo(int argc, char** argv) {
     o.seed = so.seed;
     o.log_every = std::max(1, iterations / 15);
     for (const std::string& assignment : args.get_all("set")) set_train_option(o, assignment);
-    fmt::print("[2/6] training RGB + {}-d language jointly, {} iterations on {} views ...\n", o.feature_dim, iterations, data.train.size());
-    std::fflush(stdout);
-    Trainer trainer(data, o);
-    trainer.run([](const TrainProgress& p) {
-        fmt::print("  iter {:5d}/{}  loss {:.4f}  psnr {:5.2f}  voxels {:7d}  {:5.0f}s, eta {:4.0f}s{}\n", p.iteration, p.total, p.loss, p.psnr,
-                   p.voxels, p.elapsed_seconds, p.eta_seconds, p.event.empty() ? "" : "  " + p.event);
-        std::fflush(stdout);
-        return true;
-    });
-    const double train_seconds = trainer.state().elapsed_seconds;
-
     const fs::path scene_path = out / "scene.lsvr";
-    write_scene_file(scene_path.string(), trainer.export_scene());
+    double train_seconds = 0;
+    if (args.has("scene")) {
+        // Re-score a scene trained earlier on the same procedural room (same seed and sizes).
+        fmt::print("[2/6] using the trained scene {} (no training)\n", args.get("scene"));
+        if (fs::absolute(args.get("scene")) != fs::absolute(scene_path)) fs::copy_file(args.get("scene"), scene_path, fs::copy_options::overwrite_existing);
+    } else {
+        fmt::print("[2/6] training RGB + {}-d language jointly, {} iterations on {} views ...\n", o.feature_dim, iterations,
+                   data.train.size());
+        std::fflush(stdout);
+        Trainer trainer(data, o);
+        trainer.run([](const TrainProgress& p) {
+            fmt::print("  iter {:5d}/{}  loss {:.4f}  psnr {:5.2f}  voxels {:7d}  {:5.0f}s, eta {:4.0f}s{}\n", p.iteration, p.total, p.loss,
+                       p.psnr, p.voxels, p.elapsed_seconds, p.eta_seconds, p.event.empty() ? "" : "  " + p.event);
+            std::fflush(stdout);
+            return true;
+        });
+        train_seconds = trainer.state().elapsed_seconds;
+        write_scene_file(scene_path.string(), trainer.export_scene());
+    }
     const Scene scene = read_scene_file(scene_path.string());
+    if (!scene.language) throw Error(Status::invalid_argument, scene_path.string() + ": the scene has no language features");
     fmt::print("[3/6] saved and reloaded {} ({:.1f} MB, {} voxels)\n", scene_path.string(), double(fs::file_size(scene_path)) / 1e6,
                scene.voxels.num_voxels());
 
@@ -161,6 +185,16 @@ int cmd_demo(int argc, char** argv) {
         for (float& h : heat.data) h = std::clamp(2.0f * h - 1.0f, 0.0f, 1.0f);
         write_png((out / (stem + "_relevancy.png")).string(), overlay_heat(view_rgb, heat));
         query::write_query_ply((out / (stem + "_voxels.ply")).string(), scene, r);
+        // The protocol's 2D mask, and the true visible pixels where view 0 labels the text.
+        auto mask_png = [](const ImageT<uint8_t>& m) {
+            Image8 img(m.width, m.height, 1);
+            for (size_t p = 0; p < m.data.size(); ++p) img.data[p] = m.data[p] ? 255 : 0;
+            return img;
+        };
+        write_png((out / (stem + "_mask.png")).string(), mask_png(r.mask));
+        if (!synth.eval_views.empty())
+            for (const query::OvsCategory& c : categories_of(synth.eval_labels[0], qcam.width, qcam.height))
+                if (c.category == text) write_png((out / (stem + "_truth.png")).string(), mask_png(c.mask));
         nlohmann::json j = {{"text", text}, {"best_pixel", {r.best_x, r.best_y}}, {"instances", r.instances.size()}};
         std::string where = "no voxel above the threshold";
         if (!r.instances.empty()) {
@@ -185,9 +219,14 @@ int cmd_demo(int argc, char** argv) {
         queries.push_back(j);
     }
 
-    const OvsScore ovs = score_ovs(scene, synth, *encoder);
+    const OvsScore ovs = score_ovs(scene, synth, *encoder, args.flag("verbose"));
     fmt::print("[6/6] open-vocabulary scores over {} (view, category) pairs (LangSplat protocol): mIoU {:.1f}%, localization {:.1f}%\n",
                ovs.pairs, 100 * ovs.miou, 100 * ovs.accuracy);
+    nlohmann::json per_category = nlohmann::json::object();
+    for (const auto& [name, c] : ovs.per_category) {
+        fmt::print("  {:<16} views {}  IoU {:5.1f}%  localized {}/{}\n", name, c.pairs, 100 * c.iou / c.pairs, c.hits, c.pairs);
+        per_category[name] = {{"views", c.pairs}, {"miou", c.iou / c.pairs}, {"hits", c.hits}};
+    }
 
     const nlohmann::json result = {{"program", "langsvr demo"},
                                    {"seed", so.seed},
@@ -203,6 +242,7 @@ int cmd_demo(int argc, char** argv) {
                                    {"ovs_pairs", ovs.pairs},
                                    {"miou", ovs.miou},
                                    {"localization_accuracy", ovs.accuracy},
+                                   {"per_category", per_category},
                                    {"queries", queries},
                                    {"options", train_options_to_json(o)}};
     const std::string text = result.dump(2) + "\n";

@@ -2,6 +2,7 @@
 // The langsvr command-line tool: train, render, eval and info over the library.
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -14,6 +15,8 @@
 #include "commands.h"
 #include "langsvr/image.h"
 #include "langsvr/io/lsvr_file.h"
+#include "langsvr/language/text_encoder.h"
+#include "langsvr/query/scene_query.h"
 #include "langsvr/render/rasterizer.h"
 #include "langsvr/train/data_source.h"
 #include "langsvr/train/train_options_io.h"
@@ -46,6 +49,11 @@ commands:
           Renders views of the dataset: PNG for RGB and alpha, EXR for depth and normal.
   eval    --scene FILE --data SPEC [--split test|train]
           PSNR and SSIM on the held-out views (every 8th in file-name order).
+  query   --scene FILE.lsvr --text TEXT [--camera I] [--out DIR] [--threshold R]
+          [--relative-threshold F] [--min-opacity A]
+          Answers a text query: matching voxels, instances with world boxes and centroids, and
+          for a stored camera (default 0) the 2D relevancy and mask; --out writes
+          query_voxels.ply, query_relevancy.png/.exr and query_mask.png.
   info    --scene FILE
           Voxel count, levels, bounds and fields of a scene.
 
@@ -212,6 +220,52 @@ int cmd_eval(int argc, char** argv) {
     return 0;
 }
 
+int cmd_query(int argc, char** argv) {
+    const cli::Args args(argc, argv, 2,
+                         {.values = {"scene", "text", "camera", "out", "threshold", "relative-threshold", "min-opacity", "threads"}});
+    const std::string path = args.require("scene");
+    const Scene scene = load_scene(path);
+    if (!scene.language) throw Error(Status::invalid_argument, path + ": the scene has no language features (trained RGB-only)");
+    const std::string text = args.require("text");
+    query::SceneQueryOptions o;
+    o.voxel_threshold = float(args.get_double("threshold", o.voxel_threshold));
+    o.relative_threshold = float(args.get_double("relative-threshold", o.relative_threshold));
+    o.min_opacity = float(args.get_double("min-opacity", o.min_opacity));
+    const int cam_index = int(args.get_int("camera", scene.cameras.empty() ? -1 : 0, -1));
+    if (cam_index >= int(scene.cameras.size()))
+        throw Error(Status::invalid_argument, fmt::format("--camera {}: the scene stores {} cameras", cam_index, scene.cameras.size()));
+    if (cam_index >= 0) o.camera = scene.cameras[size_t(cam_index)].camera;
+    const auto encoder = make_text_encoder(scene.language->text_encoder, {});
+    const query::SceneQueryResult r = query::query_scene(scene, query::embed_text(*encoder, text), o);
+    size_t masked = 0;
+    for (uint8_t m : r.voxel_mask) masked += m;
+    fmt::print("\"{}\": {} of {} voxels match, {} instance(s)\n", text, masked, r.voxel_mask.size(), r.instances.size());
+    for (size_t i = 0; i < r.instances.size() && i < 5; ++i) {
+        const query::QueryInstance& q = r.instances[i];
+        fmt::print("  #{}: peak relevancy {:.3f}, {} voxels, centre ({:.3f}, {:.3f}, {:.3f}), box ({:.3f}, {:.3f}, {:.3f})-({:.3f}, {:.3f}, {:.3f})\n",
+                   i, q.peak_relevancy, q.voxels, q.center.x, q.center.y, q.center.z, q.box_min.x, q.box_min.y, q.box_min.z, q.box_max.x,
+                   q.box_max.y, q.box_max.z);
+    }
+    if (r.has_map) fmt::print("  2D (camera {}): best pixel ({}, {}), level {}\n", cam_index, r.best_x, r.best_y, "?sml"[r.level]);
+    if (args.has("out")) {
+        const fs::path out = args.get("out");
+        fs::create_directories(out);
+        query::write_query_ply((out / "query_voxels.ply").string(), scene, r);
+        if (r.has_map) {
+            const Image8 rgb = to_image8(render_rgb(scene.voxels, *o.camera, render_settings_for(scene.voxels)));
+            ImageF heat = r.relevancy;
+            for (float& h : heat.data) h = std::clamp(2.0f * h - 1.0f, 0.0f, 1.0f);
+            write_png((out / "query_relevancy.png").string(), overlay_heat(rgb, heat));
+            ImageF mask(r.mask.width, r.mask.height, 1);
+            for (size_t p = 0; p < mask.data.size(); ++p) mask.data[p] = r.mask.data[p] ? 1.0f : 0.0f;
+            write_png((out / "query_mask.png").string(), to_image8(mask));
+            write_exr((out / "query_relevancy.exr").string(), r.relevancy);
+        }
+        fmt::print("  wrote {}/query_*\n", out.string());
+    }
+    return 0;
+}
+
 int cmd_info(int argc, char** argv) {
     const cli::Args args(argc, argv, 2, {.values = {"scene"}});
     const std::string path = args.require("scene");
@@ -254,6 +308,7 @@ int main(int argc, char** argv) {
         if (cmd == "render") return cmd_render(argc, argv);
         if (cmd == "eval") return cmd_eval(argc, argv);
         if (cmd == "info") return cmd_info(argc, argv);
+        if (cmd == "query") return cmd_query(argc, argv);
         fmt::print(stderr, "langsvr: unknown command '{}'\n\n{}", cmd, kUsage);
         return 2;
     } catch (const cli::UsageError& e) {

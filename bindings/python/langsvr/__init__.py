@@ -760,7 +760,7 @@ class Scene(_Handle):
         camera: Optional[Camera] = None,
         voxel_threshold: float = 0.5,
         min_opacity: float = 0.1,
-        relative_threshold: float = 0.7,
+        relative_threshold: float = 0.5,
     ) -> "QueryResult":
         """Relevancy of `text` over the scene, encoded with the scene's text encoder.
 
@@ -769,8 +769,8 @@ class Scene(_Handle):
             camera: if given, a 2D relevancy map, mask and best pixel are computed for it.
             voxel_threshold: per-voxel relevancy above which a voxel belongs to the 3D answer.
             min_opacity: voxels more transparent than this are left out of 3D answers.
-            relative_threshold: a voxel also needs (r - min) / (max - min) above this, over the
-                non-empty voxels (the 3D twin of the 2D protocol's normalization; 0 disables it).
+            relative_threshold: a voxel also needs its relevancy logit above
+                min + relative_threshold * (max - min) over the non-empty voxels (0 disables it).
 
         Raises:
             UnsupportedError: no text encoder applies (configure the Context's clip_model_path
@@ -790,7 +790,7 @@ class Scene(_Handle):
         camera: Optional[Camera] = None,
         voxel_threshold: float = 0.5,
         min_opacity: float = 0.1,
-        relative_threshold: float = 0.7,
+        relative_threshold: float = 0.5,
     ) -> "QueryResult":
         """Relevancy of a caller-supplied embedding (``info.embedding_dim`` floats, normalized by
         the library). The canonical negatives come from the scene (stored at training time) or

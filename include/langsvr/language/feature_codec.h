@@ -5,8 +5,8 @@
 ///
 /// Kinds:
 ///  - "pca": a linear codec fitted to the dataset's feature rows before training (mean and the
-///    top-k principal directions). Exact for features that span at most k directions, as on the
-///    procedural scene.
+///    top-k principal directions). Exact for features that span at most k directions; on the
+///    procedural scene it keeps the label directions and drops most of the per-view noise.
 ///  - "autoencoder": LangSVR's six-layer-per-side autoencoder (its own issue); its decoder
 ///    weights are stored in the same place.
 #pragma once
@@ -35,7 +35,7 @@ struct FeatureCodec {
 };
 
 /// Fits a PCA codec to `count` rows of `dim` floats (at most `max_rows` of them, an evenly spaced
-/// subset, so the fit stays fast on large datasets). latent_dim is min(k, dim, count).
+/// subset, so the fit stays fast on large datasets). latent_dim is min(k, dim).
 FeatureCodec fit_pca_codec(const float* rows, size_t count, int dim, int k, size_t max_rows = 20000);
 
 }  // namespace langsvr

@@ -25,15 +25,15 @@ public:
 /// Where a caller's own encoder or CLIP weights come from.
 struct TextEncoderSettings {
     std::string clip_model_path;  ///< safetensors file for scenes trained on CLIP features
-    /// Caller-supplied encoder (e.g. the C ABI's callback), used when the scene names no
-    /// built-in encoder or names CLIP and no model path is set. Writes `dim` floats, returns false on failure.
+    /// Caller-supplied encoder (e.g. the C ABI's callback), used for every scene whose encoder
+    /// is not the built-in lexicon. Writes `dim` floats, returns false on failure.
     std::function<bool(const std::string& text, float* out, size_t dim)> custom;
     int custom_dim = 0;
 };
 
-/// The encoder for a scene's text_encoder id: the lexicon encoder for procedural scenes; CLIP
-/// (when a model path is set) or the custom encoder for scenes of CLIP features. Throws
-/// Error(unsupported) saying what to configure when none applies.
+/// The encoder for a scene's text_encoder id: the lexicon encoder for procedural scenes, else the
+/// custom encoder when one is set. The native CLIP encoder is not built yet: CLIP scenes without a
+/// custom encoder throw Error(unsupported) saying what to configure, as does a scene naming none.
 std::unique_ptr<TextEncoder> make_text_encoder(const TextEncoderId& id, const TextEncoderSettings& settings);
 
 }  // namespace langsvr

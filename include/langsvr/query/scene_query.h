@@ -37,9 +37,10 @@ struct SceneQueryOptions {
     std::optional<Camera> camera;  ///< if set, the 2D answer is computed for it
     float voxel_threshold = 0.5f;  ///< voxel relevancy above this joins the 3D mask
     float min_opacity = 0.1f;      ///< voxels more transparent than this across their width are ignored
-    /// A masked voxel also needs (r - min) / (max - min) > this over the non-empty voxels: the 3D
-    /// twin of the 2D protocol's per-map normalization (0 disables it).
-    float relative_threshold = 0.7f;
+    /// A masked voxel also needs its relevancy logit log(r / (1 - r)) above
+    /// min + relative_threshold * (max - min) over the non-empty voxels (0 disables it). The
+    /// logit scale keeps weakly related voxels apart from the object where r saturates near 1.
+    float relative_threshold = 0.5f;
 };
 
 /// One connected group of masked voxels.

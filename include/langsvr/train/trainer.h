@@ -48,7 +48,7 @@ struct TrainOptions {
     double lr_feature = 0.01;
     double lr_confidence = 0.01;
     /// Let L_f and L_c move the densities too. Off by default: with noisy, partly inconsistent
-    /// 2D masks it cost ~4 dB held-out PSNR on the procedural room (docs/benchmarks.md).
+    /// 2D masks it cost 4.3 dB held-out PSNR on the procedural room (docs/benchmarks.md).
     bool language_moves_geometry = false;
     // Learning rates (Adam)
     double lr_density = 0.025;
@@ -124,7 +124,7 @@ public:
     /// encoder), or nothing for an RGB-only run.
     const std::optional<SceneLanguage>& language() const { return m_language; }
     /// The scene with its language model, the dataset's cameras and metadata (source, training
-    /// options, library version, date), ready for write_scene_file.
+    /// options, iterations done, library version, creation time), ready for write_scene_file.
     Scene export_scene() const;
 
     /// Writes a checkpoint (scene + TrainState) atomically.

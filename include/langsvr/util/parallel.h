@@ -6,6 +6,8 @@
 #include <algorithm>
 #include <atomic>
 #include <cstddef>
+#include <exception>
+#include <mutex>
 #include <thread>
 #include <vector>
 
@@ -20,7 +22,9 @@ int num_threads();
 bool set_num_threads(int count);
 
 /// Calls fn(i, thread_index) for i in [0, n). Items are handed out dynamically in chunks, so the
-/// call order is not deterministic: use it only where each i writes its own outputs.
+/// call order is not deterministic: use it only where each i writes its own outputs. An exception
+/// thrown by fn on any thread stops the remaining items and is rethrown on the calling thread
+/// (the first one, if several threads throw), so it reaches the caller instead of terminating.
 template <class Fn>
 void parallel_for(size_t n, Fn&& fn, size_t chunk = 1) {
     const int threads = int(std::min<size_t>(size_t(num_threads()), (n + chunk - 1) / std::max<size_t>(chunk, 1)));
@@ -29,18 +33,28 @@ void parallel_for(size_t n, Fn&& fn, size_t chunk = 1) {
         return;
     }
     std::atomic<size_t> next{0};
+    std::atomic<bool> failed{false};
+    std::exception_ptr first_error;
+    std::mutex error_mutex;
     auto worker = [&](int t) {
-        for (;;) {
-            const size_t begin = next.fetch_add(chunk);
-            if (begin >= n) break;
-            const size_t end = std::min(n, begin + chunk);
-            for (size_t i = begin; i < end; ++i) fn(i, t);
+        try {
+            for (;;) {
+                const size_t begin = next.fetch_add(chunk);
+                if (begin >= n || failed.load(std::memory_order_relaxed)) break;
+                const size_t end = std::min(n, begin + chunk);
+                for (size_t i = begin; i < end; ++i) fn(i, t);
+            }
+        } catch (...) {
+            std::lock_guard<std::mutex> lock(error_mutex);
+            if (!first_error) first_error = std::current_exception();
+            failed = true;
         }
     };
     std::vector<std::thread> pool;
     for (int t = 1; t < threads; ++t) pool.emplace_back(worker, t);
     worker(0);
     for (auto& th : pool) th.join();
+    if (first_error) std::rethrow_exception(first_error);
 }
 
 /// Calls fn(i, thread_index) with a fixed assignment i -> thread (i % threads), so per-thread

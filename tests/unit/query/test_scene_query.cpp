@@ -172,6 +172,6 @@ TEST_CASE("scene query: scenes without language and embeddings of the wrong widt
     CHECK_THROWS_WITH_AS(query::query_scene(scene, random_embeddings(rng, 32), {}), doctest::Contains("no language"), Error);
     const auto lexicon = make_text_encoder({"lexicon", "", 32, 0}, {});
     CHECK_THROWS_AS(query::embed_vector(*lexicon, e.query.data(), 16), Error);
-    CHECK_THROWS_WITH_AS(make_text_encoder({"clip", "ViT-B-16", 512, 0}, {}), doctest::Contains("CLIP text model path"), Error);
+    CHECK_THROWS_WITH_AS(make_text_encoder({"clip", "ViT-B-16", 512, 0}, {}), doctest::Contains("text encoder callback"), Error);
     CHECK_THROWS_AS(make_text_encoder({}, {}), Error);
 }
