@@ -122,8 +122,9 @@ int cmd_demo(int argc, char** argv) {
     so.num_views = int(args.get_int("views", 24, 2));
     so.width = int(args.get_int("width", 128, 16, 4096));
     so.height = int(args.get_int("height", 128, 16, 4096));
-    // Labelled views at 512x512: the protocol's 30x30 smoothing box needs images of that order.
-    so.eval_width = so.eval_height = int(args.get_int("eval-size", 512, 16, 4096));
+    // Labelled views at 1024x1024: the protocol's 30x30 smoothing box is sized for LERF-like
+    // ~1000-pixel images (at 512 it blurred small objects into their neighbours: localization 76%).
+    so.eval_width = so.eval_height = int(args.get_int("eval-size", 1024, 16, 4096));
     fmt::print("[1/6] building the procedural room (seed {}, {} views at {}x{}, {} labelled novel views at {}x{}) ...\n", so.seed,
                so.num_views, so.width, so.height, so.num_eval_views, so.eval_width, so.eval_height);
     std::fflush(stdout);

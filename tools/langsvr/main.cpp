@@ -33,11 +33,13 @@ usage: langsvr <command> [options]
 
 commands:
   demo    [--out DIR] [--iterations N] [--seed S] [--views N] [--width W] [--height H]
-          [--query TEXT]... [--set NAME=VALUE]...
+          [--eval-size S] [--query TEXT]... [--set NAME=VALUE]... [--scene FILE] [--verbose]
           The main job on the built-in procedural room: trains RGB + language jointly, saves
           DIR/scene.lsvr (default DIR: langsvr-demo), reloads it, renders held-out and novel
           views, answers text queries (default "glass of water", "red ball") as relevancy PNGs
-          and PLYs of the matching voxels, and prints PSNR, mIoU and localization accuracy.
+          and PLYs of the matching voxels, and prints PSNR, mIoU and localization accuracy
+          over the labelled views (S x S, default 1024). --scene re-scores a scene trained
+          earlier on the same room instead of training; --verbose prints every (view, query).
   train   --data SPEC --out DIR [--iterations N] [--resume] [--checkpoint-every N]
           [--init-level L] [--max-voxels N] [--seed S] [--log-every N] [--set NAME=VALUE]...
           Trains a scene and writes DIR/scene.lsvr (the scene file), DIR/scene.ckpt (a

@@ -20,7 +20,10 @@ TEST_CASE("procedural room: default training reaches >= 28 dB held-out PSNR in 1
     const Dataset data = open_dataset("synth");
     REQUIRE(data.train.size() == 21);
     REQUIRE(data.test.size() == 3);
-    const TrainOptions options = default_train_options(data, 1500);
+    TrainOptions options = default_train_options(data, 1500);
+    // RGB reconstruction only: language training does not move the geometry (its own tests live
+    // in tests/unit/train), so leaving it out keeps this test's result and saves CI time.
+    options.feature_dim = 0;
     Trainer trainer(data, options);
     trainer.run();
     const EvalResult held_out = evaluate_views(trainer.scene(), data.test, trainer.render_settings());
