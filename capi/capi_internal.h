@@ -58,6 +58,18 @@ void copy_versioned(const T* in, uint32_t size, size_t min_size, T& out, const c
     std::memcpy(static_cast<void*>(&out), in, std::min<size_t>(size, sizeof(T)));
 }
 
+/// Fills a caller's options struct of `size` bytes with `defaults` (the *_options_init
+/// functions): fields this library does not know (a newer caller's) are zeroed.
+template <class T>
+void init_versioned(T* out, uint32_t size, size_t min_size, const T& defaults, const char* name) {
+    if (size == 0 || size < min_size)
+        throw Error(Status::version_mismatch, std::string(name) + ": struct_size " + std::to_string(size) +
+                                                  " is smaller than the oldest supported layout (" + std::to_string(min_size) + ")");
+    std::memset(static_cast<void*>(out), 0, size);
+    std::memcpy(static_cast<void*>(out), &defaults, std::min<size_t>(size, sizeof(T)));
+    out->struct_size = size;
+}
+
 Camera to_camera(const langsvr_camera& c);
 langsvr_camera from_camera(const Camera& c);
 

@@ -64,12 +64,7 @@ extern "C" {
 LANGSVR_API langsvr_status langsvr_context_options_init(langsvr_context_options* options, uint32_t struct_size) {
     LANGSVR_API_BEGIN
     LANGSVR_CHECK_ARG(options, "options is NULL");
-    const langsvr_context_options d = default_context_options();
-    if (struct_size == 0 || struct_size < kContextOptionsV1)
-        return capi::fail(LANGSVR_ERROR_VERSION, fmt::format("langsvr_context_options_init: struct_size {} is smaller than the oldest layout ({})", struct_size, kContextOptionsV1));
-    std::memset(static_cast<void*>(options), 0, struct_size);
-    std::memcpy(static_cast<void*>(options), &d, std::min<size_t>(struct_size, sizeof d));
-    options->struct_size = struct_size;
+    capi::init_versioned(options, struct_size, kContextOptionsV1, default_context_options(), "langsvr_context_options_init");
     return LANGSVR_OK;
     LANGSVR_API_END(nullptr)
 }

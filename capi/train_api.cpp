@@ -57,12 +57,7 @@ extern "C" {
 LANGSVR_API langsvr_status langsvr_train_options_init(langsvr_train_options* options, uint32_t struct_size) {
     LANGSVR_API_BEGIN
     LANGSVR_CHECK_ARG(options, "options is NULL");
-    if (struct_size == 0 || struct_size < kTrainOptionsV1)
-        return capi::fail(LANGSVR_ERROR_VERSION, fmt::format("langsvr_train_options_init: struct_size {} is smaller than the oldest layout ({})", struct_size, kTrainOptionsV1));
-    const langsvr_train_options d = default_train_options_c();
-    std::memset(static_cast<void*>(options), 0, struct_size);
-    std::memcpy(static_cast<void*>(options), &d, std::min<size_t>(struct_size, sizeof d));
-    options->struct_size = struct_size;
+    capi::init_versioned(options, struct_size, kTrainOptionsV1, default_train_options_c(), "langsvr_train_options_init");
     return LANGSVR_OK;
     LANGSVR_API_END(nullptr)
 }

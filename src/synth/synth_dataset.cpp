@@ -27,6 +27,8 @@ void validate(const SynthOptions& o) {
     auto bad = [](const std::string& m) { throw Error(Status::invalid_argument, "make_synth_scene: " + m); };
     if (o.num_views < 1) bad(fmt::format("num_views must be >= 1 (got {})", o.num_views));
     if (o.num_eval_views < 0) bad(fmt::format("num_eval_views must be >= 0 (got {})", o.num_eval_views));
+    if (!(o.image_text_similarity > 0 && o.image_text_similarity <= 1))
+        bad(fmt::format("image_text_similarity must be in (0, 1] (got {})", o.image_text_similarity));
     if (o.eval_width < 0 || o.eval_height < 0 || o.eval_width > 8192 || o.eval_height > 8192)
         bad(fmt::format("evaluation view size {}x{} not in [0, 8192]", o.eval_width, o.eval_height));
     if (o.width < 8 || o.height < 8 || o.width > 8192 || o.height > 8192)
@@ -192,7 +194,10 @@ LanguageFeatures language_features(const ProceduralScene& scene, SynthGroundTrut
         if (m.label.empty()) m.label = objs[size_t(m.instance_id)].label;  // members all tiny
     }
 
-    // Rows: clean label vector (or a deliberately wrong one) + Gaussian noise, normalized.
+    // Rows: clean label vector (or a deliberately wrong one), the image direction, Gaussian
+    // noise, normalized. The image direction is a fixed unit vector from a salted lexicon, so no
+    // text query can produce it.
+    const std::vector<float> image_direction = LexiconTextEncoder(dim, 0x696d616765ull).word_vector("image");
     std::vector<std::vector<float>> rows;
     for (auto& m : truth.masks) {
         std::vector<double> v(static_cast<size_t>(dim));
@@ -213,10 +218,14 @@ LanguageFeatures language_features(const ProceduralScene& scene, SynthGroundTrut
             }
             for (auto& x : v) x /= std::sqrt(sq);
         }
+        // The modality gap: image features share a direction no text has, so a mask's row sits
+        // at cosine image_text_similarity from its label's text vector (before noise), as CLIP's
+        // image and text embeddings do (~0.3), instead of matching it exactly.
+        const double a = opt.image_text_similarity, b = std::sqrt(std::max(0.0, 1.0 - a * a));
         double sq = 0;
-        for (auto& x : v) {
-            x += opt.feature_noise * rng.gaussian();
-            sq += x * x;
+        for (size_t i = 0; i < v.size(); ++i) {
+            v[i] = a * v[i] + b * image_direction[i] + opt.feature_noise * rng.gaussian();
+            sq += v[i] * v[i];
         }
         std::vector<float> r(static_cast<size_t>(dim));
         const double inv = 1.0 / std::sqrt(sq);

@@ -268,11 +268,11 @@ bool Trainer::step(TrainProgress* progress) {
                                               dL_ddepth.data(), m_options.lambda_depth_prior);
     }
 
-    // Gradient buffers live across iterations: fresh allocations of this size (N x 48 floats of
-    // SH) cost more in page faults than the zeroing itself.
     std::vector<float> dL_dfeature, dL_dconfidence;
     if (use_language) total += language_loss(view_index, fwd, dL_dfeature, dL_dconfidence);
 
+    // Gradient buffers live across iterations: fresh allocations of this size (N x 48 floats of
+    // SH) cost more in page faults than the zeroing itself.
     std::vector<float>& g_density = m_grad_density;
     std::vector<float>& g_sh = m_grad_sh;
     g_density.assign(m_scene.fields.density.size(), 0.0f);

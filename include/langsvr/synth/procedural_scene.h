@@ -37,8 +37,12 @@ struct SynthOptions {
     int geometry_feature_dim = 16;
     float feature_noise = 0.05f;  ///< per-component std of the Gaussian added to each 512-d row
                                   ///< before normalization (noise norm ~ 0.05 * sqrt(512) ~ 1.1,
-                                  ///< i.e. cos ~ 0.66 to the clean label vector)
+                                  ///< i.e. cos ~ 0.66 to the clean, noise-free row)
     float inconsistent_mask_fraction = 0.15f;  ///< probability that a mask gets a wrong row
+    /// Cosine between a mask's clean row and its label's text vector before the noise. Below 1,
+    /// image rows share a direction no text has, like CLIP's image-text gap (~0.3). 1 (default):
+    /// rows are the text vectors themselves (docs/benchmarks.md compares 0.3 on the demo).
+    double image_text_similarity = 1.0;
     float depth_prior_noise = 0.01f;           ///< std (metres) of per-pixel prior noise
     int test_every = 8;           ///< view i goes to test when i % test_every == 0; 0: no test set
     double fov_x_degrees = 60.0;

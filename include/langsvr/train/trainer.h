@@ -152,7 +152,6 @@ private:
     std::optional<SceneLanguage> m_language;
     /// Per training view: its feature rows encoded to the latent, [rows, k].
     std::vector<std::vector<float>> m_view_latents;
-    uint32_t m_last_view = 0;
 };
 
 /// Reads only the scene stored in a training checkpoint (for rendering and evaluation).

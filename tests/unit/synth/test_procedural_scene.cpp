@@ -355,7 +355,8 @@ TEST_CASE("synth: inconsistent masks occur at the requested rate and are really 
     const auto& s = default_scene();
     const LexiconTextEncoder enc;
     int total = 0, flagged = 0;
-    double min_good = 1, max_bad = -1;
+    double min_good = 1, max_bad = -1, sum_good = 0, sum_bad = 0;
+    int n_good = 0, n_bad = 0;
     for (const auto& [v, t] : all_views(s)) {
         const auto& lf = *v->language;
         for (int r = 0; r < lf.num_rows; ++r) {
@@ -364,8 +365,8 @@ TEST_CASE("synth: inconsistent masks occur at the requested rate and are really 
             ++total;
             flagged += m.inconsistent;
             const double c = dot_rows(&lf.rows[size_t(r) * 512], enc.encode(m.label));
-            if (m.inconsistent) max_bad = std::max(max_bad, c);
-            else min_good = std::min(min_good, c);
+            if (m.inconsistent) max_bad = std::max(max_bad, c), sum_bad += c, ++n_bad;
+            else min_good = std::min(min_good, c), sum_good += c, ++n_good;
         }
     }
     const double frac = double(flagged) / total;
@@ -373,9 +374,14 @@ TEST_CASE("synth: inconsistent masks occur at the requested rate and are really 
                      << ", inconsistent cos <= " << max_bad);
     CHECK(total > 500);
     CHECK(std::abs(frac - 0.15) < 0.04);
-    // feature_noise 0.05 in 512-d leaves cos ~ 0.66 with the clean label vector.
-    CHECK(min_good > 0.5);
-    CHECK(max_bad < 0.5);
+    // feature_noise 0.05 in 512-d leaves a clean row at cos a / sqrt(1 + 0.05^2 * 512) ~ 0.66 a
+    // with its label (a = image_text_similarity); a wrong row near 0 (a little more where the
+    // other label shares a word).
+    const double a = SynthOptions{}.image_text_similarity;
+    MESSAGE("mean cos: clean " << sum_good / n_good << ", inconsistent " << sum_bad / n_bad);
+    CHECK(sum_good / n_good == doctest::Approx(0.662 * a).epsilon(0.15));
+    CHECK(sum_bad / n_bad < 0.08);
+    CHECK(min_good > 0.05);
 
     SynthOptions o = small_options(5);
     o.inconsistent_mask_fraction = 0;
@@ -385,8 +391,10 @@ TEST_CASE("synth: inconsistent masks occur at the requested rate and are really 
         const auto& lf = *clean.dataset.train[i].language;
         for (int r = 0; r < lf.num_rows; ++r) {
             CHECK(!clean.train_truth[i].masks[size_t(r)].inconsistent);
-            CHECK(dot_rows(&lf.rows[size_t(r) * 512], enc.encode(clean.train_truth[i].masks[size_t(r)].label)) ==
-                  doctest::Approx(1.0).epsilon(1e-5));
+            // a + sqrt(1 - a^2) cos(image direction, label): the shared direction is random, so
+            // within ~4 standard deviations (1 / sqrt(512) each) of a.
+            const double c = dot_rows(&lf.rows[size_t(r) * 512], enc.encode(clean.train_truth[i].masks[size_t(r)].label));
+            CHECK(std::abs(c - o.image_text_similarity) < 0.18);
         }
     }
 }
