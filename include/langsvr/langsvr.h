@@ -7,8 +7,9 @@
  *  - Every function that can fail returns a langsvr_status: LANGSVR_OK (0) or a negative code.
  *    On failure, langsvr_last_error() holds a message for the calling thread (never NULL; valid
  *    until the next langsvr call on that thread). No exception or abort crosses this ABI.
- *  - Functions that create an object take it as their first parameter, `out`. Objects returned through `**out` carry one
- *    reference owned by the caller; release it with the matching _release (NULL is a no-op).
+ *  - Functions that create an object return it through their first parameter, `out`. Objects
+ *    returned through `**out` carry one reference owned by the caller; release it with the
+ *    matching _release (NULL is a no-op).
  *    A scene retains its context and a query result retains its scene, so handles may be
  *    released in any order.
  *  - Option structs start with `uint32_t struct_size` (set it to sizeof of your struct, or use the

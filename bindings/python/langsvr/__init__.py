@@ -416,7 +416,8 @@ class Context(_Handle):
         num_threads: CPU threads; 0 uses ``LANGSVR_NUM_THREADS`` or all cores. The thread count is
             process-wide and fixed by the first work done; a later different request only logs
             a warning.
-        clip_model_path: CLIP text weights (safetensors) for scenes whose features are CLIP's.
+        clip_model_path: CLIP text weights (safetensors) for scenes whose features are CLIP's;
+            reserved: the native CLIP encoder is not built yet, use `text_encoder` meanwhile.
         text_encoder: a callable ``text -> sequence of text_encoder_dim floats`` used for scenes
             whose metadata names no built-in encoder (or CLIP without a model path). It is
             called from the querying thread, with the GIL held. An exception it raises fails
@@ -773,8 +774,8 @@ class Scene(_Handle):
                 min + relative_threshold * (max - min) over the non-empty voxels (0 disables it).
 
         Raises:
-            UnsupportedError: no text encoder applies (configure the Context's clip_model_path
-            or text_encoder, or use :meth:`query_embedding`).
+            UnsupportedError: no text encoder applies (give the Context a text_encoder, or use
+            :meth:`query_embedding`).
         """
         t = _text_bytes(text)
         opts, c_cam = _query_options(camera, voxel_threshold, min_opacity, relative_threshold)
