@@ -51,9 +51,11 @@ FeatureCodec fit_pca_codec(const float* rows, size_t count, int dim, int k, size
     const size_t used = std::min(count, std::max<size_t>(1, max_rows));
     // An evenly spaced subset keeps every view's rows represented.
     auto row = [&](size_t i) { return rows + (used == count ? i : i * count / used) * size_t(dim); };
+    // Uncentred: the principal directions of the raw rows (their second moment), with a zero
+    // mean. A latent near zero (a weakly fitted pixel or voxel) then decodes to no direction at
+    // all and is neutral to every query; with the data mean it decoded to the average of every
+    // label, which scored as relevant to any query.
     Eigen::VectorXd mean = Eigen::VectorXd::Zero(dim);
-    for (size_t i = 0; i < used; ++i) mean += Eigen::Map<const Eigen::VectorXf>(row(i), dim).cast<double>();
-    mean /= double(used);
     Eigen::MatrixXd cov = Eigen::MatrixXd::Zero(dim, dim);
     for (size_t i = 0; i < used; ++i) {
         const Eigen::VectorXd d = Eigen::Map<const Eigen::VectorXf>(row(i), dim).cast<double>() - mean;

@@ -4,8 +4,9 @@
 /// voxels store (k = 32 by default).
 ///
 /// Kinds:
-///  - "pca": a linear codec fitted to the dataset's feature rows before training (mean and the
-///    top-k principal directions). Exact for features that span at most k directions; on the
+///  - "pca": a linear codec fitted to the dataset's feature rows before training: the top-k
+///    principal directions of the uncentred rows (mean stored, and zero for fitted codecs, so a
+///    zero latent decodes to nothing rather than to the average feature). Exact for features that span at most k directions; on the
 ///    procedural scene it keeps the label directions and drops most of the per-view noise.
 ///  - "autoencoder": LangSVR's six-layer-per-side autoencoder (its own issue); its decoder
 ///    weights are stored in the same place.
@@ -34,7 +35,7 @@ struct FeatureCodec {
     void check() const;
 };
 
-/// Fits a PCA codec to `count` rows of `dim` floats (at most `max_rows` of them, an evenly spaced
+/// Fits an uncentred PCA codec to `count` rows of `dim` floats (at most `max_rows` of them, an evenly spaced
 /// subset, so the fit stays fast on large datasets). latent_dim is min(k, dim).
 FeatureCodec fit_pca_codec(const float* rows, size_t count, int dim, int k, size_t max_rows = 20000);
 
