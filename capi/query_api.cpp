@@ -74,6 +74,11 @@ LANGSVR_API langsvr_status langsvr_query_text(langsvr_query_result** out, const 
     const SceneLanguage& lang = language_of(scene);
     const query::SceneQueryOptions q = to_options(options);
     const std::unique_ptr<TextEncoder> encoder = make_text_encoder(lang.text_encoder, scene->context->text_settings);
+    // The canonical negatives are stored in trained scenes: encode only the query then.
+    if (!lang.negatives.empty()) {
+        const std::vector<float> e = encoder->encode(text_utf8);
+        return finish(out, scene, query::query_scene(scene->scene, query::embed_vector(lang, e.data(), e.size()), q));
+    }
     return finish(out, scene, query::query_scene(scene->scene, query::embed_text(*encoder, text_utf8), q));
     LANGSVR_API_END(scene ? scene->context : nullptr)
 }
