@@ -5,6 +5,7 @@
 #include <cmath>
 
 #include "capi_internal.h"
+#include "langsvr/language/clip_text_model.h"
 #include "langsvr/camera.h"
 #include "langsvr/util/parallel.h"
 
@@ -93,7 +94,11 @@ LANGSVR_API langsvr_status langsvr_context_create(langsvr_context** out, const l
     // Only the CPU backend exists in this build; AUTO says so.
     ctx->backend = LANGSVR_BACKEND_CPU;
     ctx->backend_name = fmt::format("CPU, {} threads", num_threads());
-    if (o.clip_model_path) ctx->text_settings.clip_model_path = o.clip_model_path;
+    if (o.clip_model_path) {
+        // Loaded once here: a bad file fails the context (naming it), and queries share the weights.
+        ctx->text_settings.clip_model_path = o.clip_model_path;
+        ctx->text_settings.clip_model = std::make_shared<const langsvr::ClipTextModel>(langsvr::ClipTextModel::load(o.clip_model_path));
+    }
     if (o.encode_text) {
         const langsvr_encode_text_fn fn = o.encode_text;
         void* payload = o.encode_text_payload;

@@ -5,7 +5,7 @@
 set -euo pipefail
 
 packages=(cmake g++ make pkg-config libeigen3-dev libfmt-dev nlohmann-json3-dev libopenexr-dev libimath-dev
-          libtinygltf-dev libstb-dev doctest-dev python3 python3-numpy)
+          libtinygltf-dev libstb-dev doctest-dev zlib1g-dev python3 python3-numpy)
 
 missing=()
 for p in "${packages[@]}"; do

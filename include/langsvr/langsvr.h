@@ -98,8 +98,9 @@ typedef struct langsvr_context_options {
      *  the thread that made the call. */
     void (*log_fn)(void* payload, int32_t level, const char* message);
     void* log_payload;
-    /** Path of CLIP text weights (safetensors) for scenes whose features are CLIP's; may be NULL.
-     *  Reserved: the native CLIP text encoder is not built yet, so such scenes need encode_text. */
+    /** Path of a CLIP text model file (safetensors written by scripts/convert_clip_weights.py,
+     *  see docs/clip.md) for scenes whose features are CLIP's; may be NULL. Loaded once by
+     *  langsvr_context_create, which fails (IO or FORMAT error naming the file) if it is bad. */
     const char* clip_model_path;
     /** Optional text encoder, used for every scene whose features are not the built-in lexicon
      *  encoder's (CLIP scenes, or scenes naming no encoder); may be NULL. */

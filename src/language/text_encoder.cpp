@@ -5,6 +5,7 @@
 
 #include <cmath>
 
+#include "langsvr/language/clip_text_model.h"
 #include "langsvr/synth/lexicon_encoder.h"
 
 namespace langsvr {
@@ -58,12 +59,20 @@ std::unique_ptr<TextEncoder> make_text_encoder(const TextEncoderId& id, const Te
         return std::make_unique<CustomEncoder>(settings);
     }
     if (id.kind == "clip") {
-        if (settings.clip_model_path.empty())
+        if (!settings.clip_model && settings.clip_model_path.empty())
             throw Error(Status::unsupported,
-                        fmt::format("this scene's features are CLIP {} embeddings and the native CLIP text encoder is not "
-                                    "built yet: pass a text encoder callback (langsvr_context_options.encode_text)",
+                        fmt::format("this scene's features are CLIP {} embeddings: configure a CLIP text model file "
+                                    "(langsvr_context_options.clip_model_path, made by scripts/convert_clip_weights.py) "
+                                    "or a text encoder callback (langsvr_context_options.encode_text)",
                                     id.model.empty() ? std::string("ViT-B-16") : id.model));
-        throw Error(Status::unsupported, "the native CLIP text encoder is not built yet: pass a text encoder callback (langsvr_context_options.encode_text)");
+        std::unique_ptr<TextEncoder> clip = settings.clip_model ? make_clip_text_encoder(*settings.clip_model)
+                                                                : make_clip_text_encoder(settings.clip_model_path);
+        if (id.dim > 0 && clip->dim() != id.dim)
+            throw Error(Status::invalid_argument,
+                        fmt::format("the CLIP text model {} gives {}-d embeddings, the scene's features are {}-d",
+                                    settings.clip_model_path.empty() ? std::string("(preloaded)") : settings.clip_model_path,
+                                    clip->dim(), id.dim));
+        return clip;
     }
     throw Error(Status::unsupported,
                 "this scene names no text encoder: pass a text encoder callback (langsvr_context_options.encode_text)");

@@ -37,6 +37,7 @@ const std::vector<Field>& fields() {
         LANGSVR_FIELD("lambda_feature", o.lambda_feature),
         LANGSVR_FIELD("lambda_confidence", o.lambda_confidence),
         LANGSVR_FIELD("lr_feature", o.lr_feature),
+        LANGSVR_FIELD("clip_model_path", o.clip_model_path),
         LANGSVR_FIELD("lr_confidence", o.lr_confidence),
         LANGSVR_FIELD("language_moves_geometry", o.language_moves_geometry),
         LANGSVR_FIELD("lr_density", o.lr_density),

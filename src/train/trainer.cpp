@@ -120,10 +120,13 @@ void Trainer::setup_language() {
                                                          m_dataset.source, m_options.feature_dim, dim));
     lang.levels = levels;
     lang.text_encoder = m_dataset.text_encoder;
-    // Store the canonical negatives when the dataset's encoder is built in, so the scene answers
-    // queries by embedding without one.
-    if (lang.text_encoder.kind == "lexicon") {
-        const query::QueryEmbeddings e = query::embed_text(*make_text_encoder(lang.text_encoder, {}), "object");
+    // Store the canonical negatives when the dataset's encoder is at hand (built in, or a CLIP
+    // model file given), so the scene answers queries by embedding without one.
+    const bool clip_at_hand = lang.text_encoder.kind == "clip" && !m_options.clip_model_path.empty();
+    if (lang.text_encoder.kind == "lexicon" || clip_at_hand) {
+        TextEncoderSettings text_settings;
+        text_settings.clip_model_path = m_options.clip_model_path;
+        const query::QueryEmbeddings e = query::embed_text(*make_text_encoder(lang.text_encoder, text_settings), "object");
         if (e.dim == dim) lang.negatives = e.negatives;
     }
     const int k = lang.codec.latent_dim;

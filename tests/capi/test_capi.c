@@ -315,6 +315,30 @@ static int render_rgb(const langsvr_scene* scene, const langsvr_camera* cam, flo
     return langsvr_render(scene, cam, &b);
 }
 
+/* A CLIP model file is loaded when the context is created: a bad one fails there, naming it. */
+static void test_clip_model_path(void) {
+    langsvr_context_options o;
+    langsvr_context* ctx = NULL;
+    char path[1100];
+    FILE* f;
+
+    CHECK_OK(langsvr_context_options_init(&o, sizeof o));
+    o.clip_model_path = "/nonexistent/clip_text.safetensors";
+    CHECK(langsvr_context_create(&ctx, &o) != LANGSVR_OK);
+    CHECK(ctx == NULL);
+    CHECK(strstr(langsvr_last_error(), "/nonexistent/clip_text.safetensors") != NULL);
+
+    snprintf(path, sizeof path, "%s/not_a_model.safetensors", g_dir);
+    f = fopen(path, "wb");
+    REQUIRE(f != NULL);
+    fputs("this is not a safetensors file", f);
+    fclose(f);
+    o.clip_model_path = path;
+    CHECK_STATUS(langsvr_context_create(&ctx, &o), LANGSVR_ERROR_FORMAT);
+    CHECK(strstr(langsvr_last_error(), "not_a_model.safetensors") != NULL);
+    remove(path);
+}
+
 static void test_cancel(langsvr_context* ctx) {
     langsvr_train_options t;
     langsvr_scene* scene = NULL;
@@ -486,6 +510,7 @@ int main(int argc, char** argv) {
     test_load_errors();
     test_thread_local_error();
     test_backends();
+    test_clip_model_path();
 
     REQUIRE(langsvr_context_create(&ctx, NULL) == LANGSVR_OK);
     test_cancel(ctx);

@@ -52,10 +52,11 @@ commands:
   eval    --scene FILE --data SPEC [--split test|train]
           PSNR and SSIM on the held-out views (every 8th in file-name order).
   query   --scene FILE.lsvr --text TEXT [--camera I] [--out DIR] [--threshold R]
-          [--relative-threshold F] [--min-opacity A]
+          [--relative-threshold F] [--min-opacity A] [--clip-model FILE]
           Answers a text query: matching voxels, instances with world boxes and centroids, and
           for a stored camera (default 0) the 2D relevancy and mask; --out writes
-          query_voxels.ply, query_relevancy.png/.exr and query_mask.png.
+          query_voxels.ply, query_relevancy.png/.exr and query_mask.png. Scenes trained on
+          CLIP features need --clip-model (a file from scripts/convert_clip_weights.py).
   info    --scene FILE
           Voxel count, levels, bounds and fields of a scene.
 
@@ -224,7 +225,7 @@ int cmd_eval(int argc, char** argv) {
 
 int cmd_query(int argc, char** argv) {
     const cli::Args args(argc, argv, 2,
-                         {.values = {"scene", "text", "camera", "out", "threshold", "relative-threshold", "min-opacity", "threads"}});
+                         {.values = {"scene", "text", "camera", "out", "threshold", "relative-threshold", "min-opacity", "threads", "clip-model"}});
     const std::string path = args.require("scene");
     const Scene scene = load_scene(path);
     if (!scene.language) throw Error(Status::invalid_argument, path + ": the scene has no language features (trained RGB-only)");
@@ -237,7 +238,9 @@ int cmd_query(int argc, char** argv) {
     if (cam_index >= int(scene.cameras.size()))
         throw Error(Status::invalid_argument, fmt::format("--camera {}: the scene stores {} cameras", cam_index, scene.cameras.size()));
     if (cam_index >= 0) o.camera = scene.cameras[size_t(cam_index)].camera;
-    const auto encoder = make_text_encoder(scene.language->text_encoder, {});
+    TextEncoderSettings text_settings;
+    text_settings.clip_model_path = args.get("clip-model", "");
+    const auto encoder = make_text_encoder(scene.language->text_encoder, text_settings);
     const query::SceneQueryResult r = query::query_scene(scene, query::embed_text(*encoder, text), o);
     size_t masked = 0;
     for (uint8_t m : r.voxel_mask) masked += m;

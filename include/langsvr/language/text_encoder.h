@@ -22,9 +22,16 @@ public:
     virtual std::string name() const = 0;
 };
 
+class ClipTextModel;
+
 /// Where a caller's own encoder or CLIP weights come from.
 struct TextEncoderSettings {
-    std::string clip_model_path;  ///< safetensors file for scenes trained on CLIP features
+    /// A CLIP text model file (scripts/convert_clip_weights.py, docs/clip.md) for scenes trained
+    /// on CLIP features; loaded on every make_text_encoder call unless clip_model is set.
+    std::string clip_model_path;
+    /// The same model already loaded (the C ABI loads it once per context): make_text_encoder
+    /// then only wraps the shared weights.
+    std::shared_ptr<const ClipTextModel> clip_model;
     /// Caller-supplied encoder (e.g. the C ABI's callback), used for every scene whose encoder
     /// is not the built-in lexicon. Writes `dim` floats, returns false on failure.
     std::function<bool(const std::string& text, float* out, size_t dim)> custom;
@@ -32,8 +39,9 @@ struct TextEncoderSettings {
 };
 
 /// The encoder for a scene's text_encoder id: the lexicon encoder for procedural scenes, else the
-/// custom encoder when one is set. The native CLIP encoder is not built yet: CLIP scenes without a
-/// custom encoder throw Error(unsupported) saying what to configure, as does a scene naming none.
+/// custom encoder when one is set, else (CLIP scenes) the native CLIP encoder from clip_model or
+/// clip_model_path. A CLIP scene with neither, or a scene naming no encoder, throws
+/// Error(unsupported) saying what to configure.
 std::unique_ptr<TextEncoder> make_text_encoder(const TextEncoderId& id, const TextEncoderSettings& settings);
 
 }  // namespace langsvr

@@ -47,6 +47,9 @@ struct TrainOptions {
     double lambda_confidence = 1.0;     ///< weight of L_c
     double lr_feature = 0.01;
     double lr_confidence = 0.01;
+    /// CLIP text model file (docs/clip.md) for datasets whose features are CLIP's: the scene then
+    /// stores the canonical negatives, so it answers queries by embedding without the model.
+    std::string clip_model_path;
     /// Let L_f and L_c move the densities too. Off by default: with noisy, partly inconsistent
     /// 2D masks it cost 4.3 dB held-out PSNR on the procedural room (docs/benchmarks.md).
     bool language_moves_geometry = false;
