@@ -166,7 +166,10 @@ void latent_relevancy(const FeatureCodec& codec, const QueryEmbeddings& e, const
         }
         // r = min over negatives of the pairwise softmax = sigmoid(10 (s_q - max s_neg)).
         out[i] = float(p.phrases > 1 ? sigmoid(10.0 * (sq - best_neg)) : sigmoid(10.0 * sq));
-    });
+    },
+    // Blocks of voxels per task: one at a time, the shared task counter and neighbouring
+    // output writes cost more than the arithmetic (bench_query: 2 threads slower than 1).
+    4096);
 }
 
 SceneQueryResult query_scene(const Scene& scene, const QueryEmbeddings& e, const SceneQueryOptions& options) {
