@@ -13,8 +13,8 @@ option(LANGSVR_BUILD_TESTS "Build the test suite" ON)
 option(LANGSVR_BUILD_TOOLS "Build the langsvr command-line tool" ON)
 option(LANGSVR_BUILD_BENCH "Build the bench/ programs" ON)
 option(LANGSVR_BUILD_EXAMPLES "Build the examples" ON)
-# CUDA is filled in by the CUDA backend work; the CPU build never needs it.
-option(LANGSVR_WITH_CUDA "Build the CUDA backend (needs nvcc)" OFF)
+# LANGSVR_WITH_CUDA (ON where nvcc is found) is defined in cmake/LangsvrCuda.cmake, included below
+# after langsvr_core; the CPU build never needs CUDA.
 
 list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake")
 include(LangsvrDependencies)
@@ -37,6 +37,10 @@ target_link_libraries(langsvr_core
 set_target_properties(langsvr_core PROPERTIES
   POSITION_INDEPENDENT_CODE ON CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
 langsvr_set_warnings(langsvr_core)
+
+# ---- the CUDA backend (optional) ---------------------------------------------------------------
+# langsvr_cuda (src/cuda/*.cu), linked into langsvr_core when LANGSVR_WITH_CUDA is ON.
+include(LangsvrCuda)
 
 # ---- the shared library: the stable C ABI ---------------------------------------------------
 # liblangsvr.so = capi/ over the core; a version script exports langsvr_* only.

@@ -80,7 +80,8 @@ LANGSVR_API langsvr_status langsvr_context_create(langsvr_context** out, const l
         return capi::fail(LANGSVR_ERROR_INVALID_ARGUMENT, fmt::format("langsvr_context_create: unknown backend {}", o.backend));
     if (o.backend == LANGSVR_BACKEND_CUDA)
         return capi::fail(LANGSVR_ERROR_UNSUPPORTED,
-                          "langsvr_context_create: this build has no CUDA backend (configure with -DLANGSVR_WITH_CUDA=ON on a machine with nvcc)");
+                          "langsvr_context_create: the C ABI has no CUDA backend yet (the CUDA rasterizer is reachable from C++ only, "
+                          "docs/cuda.md); use LANGSVR_BACKEND_CPU or AUTO");
     if (o.num_threads < 0) return capi::fail(LANGSVR_ERROR_INVALID_ARGUMENT, "langsvr_context_create: num_threads must be >= 0");
     if (o.encode_text && o.encode_text_dim <= 0)
         return capi::fail(LANGSVR_ERROR_INVALID_ARGUMENT, "langsvr_context_create: encode_text needs encode_text_dim > 0");

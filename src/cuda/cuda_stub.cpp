@@ -1,0 +1,46 @@
+// SPDX-License-Identifier: Apache-2.0
+// The CUDA rasterizer API in a build without CUDA (LANGSVR_WITH_CUDA=OFF). This file is part of
+// langsvr_core (src/**/*.cpp); with CUDA on, langsvr_cuda defines LANGSVR_HAS_CUDA and this
+// translation unit is empty. Callers can test cuda_device_available() and skip.
+#include "langsvr/render/rasterizer_cuda.h"
+
+#if !defined(LANGSVR_HAS_CUDA)
+
+namespace langsvr::raster {
+
+namespace {
+const char* const kNoCuda = "langsvr was built without CUDA (configure with -DLANGSVR_WITH_CUDA=ON where nvcc is available)";
+[[noreturn]] void no_cuda() { throw Error(Status::unsupported, std::string("CudaRasterizer: ") + kNoCuda); }
+}  // namespace
+
+bool cuda_device_available(std::string* reason, int) {
+    if (reason) *reason = kNoCuda;
+    return false;
+}
+std::string cuda_device_description(int) { return kNoCuda; }
+
+struct CudaRasterizer::Impl {};
+
+CudaRasterizer::CudaRasterizer(int) { no_cuda(); }
+CudaRasterizer::~CudaRasterizer() = default;
+CudaRasterizer::CudaRasterizer(CudaRasterizer&&) noexcept = default;
+CudaRasterizer& CudaRasterizer::operator=(CudaRasterizer&&) noexcept = default;
+void CudaRasterizer::upload(const Grid&, const SceneParams<float>&) { no_cuda(); }
+void CudaRasterizer::update_params(const SceneParams<float>&) { no_cuda(); }
+void CudaRasterizer::render_forward(const Camera&, const RenderSettings&, uint32_t) { no_cuda(); }
+void CudaRasterizer::download(RenderResult<float>&, bool) const { no_cuda(); }
+void CudaRasterizer::render_backward(const RenderSettings&, const OutputGradients<float>&, uint32_t) { no_cuda(); }
+void CudaRasterizer::render_backward_device(const RenderSettings&, const OutputGradients<float>&, uint32_t) { no_cuda(); }
+void CudaRasterizer::zero_gradients() { no_cuda(); }
+void CudaRasterizer::download_gradients(const ParamGradients<float>&) const { no_cuda(); }
+CudaSceneView CudaRasterizer::device_scene() { no_cuda(); }
+CudaOutputView CudaRasterizer::device_outputs() const { no_cuda(); }
+CudaGradientView CudaRasterizer::device_gradients() { no_cuda(); }
+CudaFrameStats CudaRasterizer::stats() const { no_cuda(); }
+void* CudaRasterizer::stream() const { no_cuda(); }
+void CudaRasterizer::synchronize() const { no_cuda(); }
+int CudaRasterizer::device() const { no_cuda(); }
+
+}  // namespace langsvr::raster
+
+#endif  // !LANGSVR_HAS_CUDA
