@@ -33,7 +33,7 @@ target_include_directories(langsvr_core
   PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(langsvr_core
   PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json
-  PRIVATE fmt::fmt OpenEXR::OpenEXR langsvr_stb Threads::Threads)
+  PRIVATE fmt::fmt OpenEXR::OpenEXR langsvr_stb Threads::Threads ZLIB::ZLIB)
 set_target_properties(langsvr_core PROPERTIES
   POSITION_INDEPENDENT_CODE ON CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
 langsvr_set_warnings(langsvr_core)

@@ -17,10 +17,8 @@ langsvr_require_package(fmt libfmt-dev CONFIG)
 langsvr_require_package(nlohmann_json nlohmann-json3-dev CONFIG)
 langsvr_require_package(OpenEXR libopenexr-dev CONFIG)
 langsvr_require_package(TinyGLTF libtinygltf-dev CONFIG)
-# zlib reads CLIP's gzip'd BPE merge list (src/language/clip_tokenizer.cpp). langsvr_core is
-# defined after this file, so the link is deferred to the end of the directory that includes this file.
+# zlib reads CLIP's gzip'd BPE merge list (src/language/clip_tokenizer.cpp).
 langsvr_require_package(ZLIB zlib1g-dev)
-cmake_language(DEFER CALL target_link_libraries langsvr_core PRIVATE ZLIB::ZLIB)
 if(LANGSVR_BUILD_TESTS)
   langsvr_require_package(doctest doctest-dev CONFIG)
 endif()

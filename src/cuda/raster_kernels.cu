@@ -125,28 +125,8 @@ __global__ void preprocess_kernel(const DevScene S, const DevCamera C, double ne
     int4 r = make_int4(-1, -1, -1, -1);
     bool visible = in_front > 0;
     if (visible) {
-        double umin = 1e300, umax = -1e300, vmin = 1e300, vmax = -1e300;
-        auto extend = [&](const Vec3d& p) {
-            const double u = C.fx * p.x / p.z + C.cx, w = C.fy * p.y / p.z + C.cy;
-            umin = std_min(umin, u);
-            umax = std_max(umax, u);
-            vmin = std_min(vmin, w);
-            vmax = std_max(vmax, w);
-        };
-        for (unsigned c = 0; c < 8; ++c) {
-            if (q[c].z > near_plane) extend(q[c]);
-            // The box clipped by the near plane: its corners in front plus the edge crossings.
-            for (unsigned axis = 0; axis < 3; ++axis) {
-                const unsigned d = c | (4u >> axis);
-                if (d == c) continue;
-                const bool fc = q[c].z > near_plane, fd = q[d].z > near_plane;
-                if (fc == fd) continue;
-                const double t = (near_plane - q[c].z) / (q[d].z - q[c].z);
-                Vec3d p = q[c] + (q[d] - q[c]) * t;
-                p.z = near_plane;
-                extend(p);
-            }
-        }
+        const ScreenBounds sb = clipped_screen_bounds(q, near_plane, C.fx, C.fy, C.cx, C.cy);
+        const double umin = sb.umin, umax = sb.umax, vmin = sb.vmin, vmax = sb.vmax;
         const int W = C.width, H = C.height;
         if (umax < 0 || vmax < 0 || umin > W || vmin > H) {
             visible = false;

@@ -70,7 +70,6 @@ void bin_voxels(const Grid& grid, const Camera& cam, double near_plane, BinnedVo
     parallel_for(n, [&](size_t v, int) {
         const Vec3d lo = grid.voxel_min(v);
         const double s = grid.voxel_size(v);
-        double umin = 1e300, umax = -1e300, vmin = 1e300, vmax = -1e300;
         unsigned bits = 0;
         Vec3d q[8];
         int in_front = 0;
@@ -82,28 +81,8 @@ void bin_voxels(const Grid& grid, const Camera& cam, double near_plane, BinnedVo
             in_front += q[c].z > near_plane;
         }
         if (in_front == 0) return;
-        auto extend = [&](const Vec3d& p) {
-            const double u = cam.fx * p.x / p.z + cam.cx, w = cam.fy * p.y / p.z + cam.cy;
-            umin = std::min(umin, u);
-            umax = std::max(umax, u);
-            vmin = std::min(vmin, w);
-            vmax = std::max(vmax, w);
-        };
-        for (unsigned c = 0; c < 8; ++c) {
-            if (q[c].z > near_plane) extend(q[c]);
-            // The part in front of the near plane is the box clipped by it: its vertices are the
-            // corners in front plus the points where the 12 edges cross the plane.
-            for (unsigned axis = 0; axis < 3; ++axis) {
-                const unsigned d = c | (4u >> axis);
-                if (d == c) continue;
-                const bool fc = q[c].z > near_plane, fd = q[d].z > near_plane;
-                if (fc == fd) continue;
-                const double t = (near_plane - q[c].z) / (q[d].z - q[c].z);
-                Vec3d p = q[c] + (q[d] - q[c]) * t;
-                p.z = near_plane;
-                extend(p);
-            }
-        }
+        const ScreenBounds sb = clipped_screen_bounds(q, near_plane, cam.fx, cam.fy, cam.cx, cam.cy);
+        const double umin = sb.umin, umax = sb.umax, vmin = sb.vmin, vmax = sb.vmax;
         // Pixel centres px + 0.5 inside [umin, umax], widened by one pixel against rounding.
         if (umax < 0 || vmax < 0 || umin > W || vmin > H) return;
         const int x0 = int(std::max(0.0, std::floor(umin - 0.5)));

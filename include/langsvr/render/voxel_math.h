@@ -185,4 +185,40 @@ LANGSVR_HOST_DEVICE inline unsigned direction_octant(Vec3<T> d) {
     return (unsigned(d.x < T(0)) << 2) | (unsigned(d.y < T(0)) << 1) | unsigned(d.z < T(0));
 }
 
+/// Pixel-space bounds of a voxel box on screen, from its 8 corners in camera space (z forward)
+/// and the pinhole intrinsics. The part in front of the near plane is the box clipped by it: its
+/// vertices are the corners in front plus the points where the box's 12 edges cross the plane
+/// (corners c and c | (4 >> axis) share an edge). Shared by the CPU and CUDA binning so both
+/// cull and bin identically; callers skip boxes with no corner in front.
+struct ScreenBounds {
+    double umin = 1e300, umax = -1e300, vmin = 1e300, vmax = -1e300;
+};
+
+LANGSVR_HOST_DEVICE inline ScreenBounds clipped_screen_bounds(const Vec3d q[8], double near_plane, double fx, double fy,
+                                                              double cx, double cy) {
+    ScreenBounds b;
+    auto extend = [&](const Vec3d& p) {
+        const double u = fx * p.x / p.z + cx, w = fy * p.y / p.z + cy;
+        // std::min / std::max semantics, spelled out so device code computes the same.
+        b.umin = u < b.umin ? u : b.umin;
+        b.umax = b.umax < u ? u : b.umax;
+        b.vmin = w < b.vmin ? w : b.vmin;
+        b.vmax = b.vmax < w ? w : b.vmax;
+    };
+    for (unsigned c = 0; c < 8; ++c) {
+        if (q[c].z > near_plane) extend(q[c]);
+        for (unsigned axis = 0; axis < 3; ++axis) {
+            const unsigned d = c | (4u >> axis);
+            if (d == c) continue;
+            const bool fc = q[c].z > near_plane, fd = q[d].z > near_plane;
+            if (fc == fd) continue;
+            const double t = (near_plane - q[c].z) / (q[d].z - q[c].z);
+            Vec3d p = q[c] + (q[d] - q[c]) * t;
+            p.z = near_plane;
+            extend(p);
+        }
+    }
+    return b;
+}
+
 }  // namespace langsvr::raster
