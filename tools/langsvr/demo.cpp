@@ -119,9 +119,14 @@ int cmd_demo(int argc, char** argv) {
 
     synth::SynthOptions so;
     so.seed = uint64_t(args.get_int("seed", 1, 0, 9223372036854775807LL));
-    so.num_views = int(args.get_int("views", 24, 2));
-    so.width = int(args.get_int("width", 128, 16, 4096));
-    so.height = int(args.get_int("height", 128, 16, 4096));
+    // Many small views rather than few large ones: each mask's language row carries per-view
+    // noise and 15% of masks are wrong, and every voxel's latent is in effect a robust average
+    // over the views that see it. At about the same pixel count, 128 views at 72x72 scored mIoU
+    // 63% against 39% for 24 views at 128x128, and also trained faster with a better PSNR
+    // (docs/benchmarks.md).
+    so.num_views = int(args.get_int("views", 128, 2));
+    so.width = int(args.get_int("width", 72, 16, 4096));
+    so.height = int(args.get_int("height", 72, 16, 4096));
     // Labelled views at 1024x1024: the protocol's 30x30 smoothing box is sized for LERF-like
     // ~1000-pixel images (at 512 it blurred small objects into their neighbours: localization 76%).
     so.eval_width = so.eval_height = int(args.get_int("eval-size", 1024, 16, 4096));
