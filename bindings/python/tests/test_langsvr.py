@@ -619,6 +619,126 @@ class TestQuery(Base):
             np.testing.assert_array_equal(m, serial_maps[t], err_msg=t)
 
 
+# The same answers through a plain C program: the binding adds nothing to the C API's numbers.
+C_REFERENCE = r"""
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include "langsvr/langsvr.h"
+#define TRY(call) do { if ((call) != LANGSVR_OK) { fprintf(stderr, "%s: %s\n", #call, langsvr_last_error()); return 1; } } while (0)
+static int dump(const char* dir, const char* name, const void* data, size_t bytes) {
+    char path[4096];
+    FILE* f;
+    snprintf(path, sizeof path, "%s/%s", dir, name);
+    f = fopen(path, "wb");
+    if (!f || fwrite(data, 1, bytes, f) != bytes) return 0;
+    return fclose(f) == 0;
+}
+static int answer(const char* dir, const char* tag, langsvr_query_result* r) {
+    int32_t w = 0, h = 0;
+    uint64_t n = 0;
+    double box[9];
+    char name[64];
+    const float* map = langsvr_query_result_relevancy_map(r, &w, &h);
+    const float* vrel = langsvr_query_result_voxel_relevancy(r, &n);
+    memset(box, 0, sizeof box);
+    langsvr_query_result_best_box(r, box, box + 3, box + 6);
+    snprintf(name, sizeof name, "%s_map.f32", tag);
+    if (!dump(dir, name, map, (size_t)w * (size_t)h * sizeof(float))) return 0;
+    snprintf(name, sizeof name, "%s_voxels.f32", tag);
+    if (!dump(dir, name, vrel, (size_t)n * sizeof(float))) return 0;
+    snprintf(name, sizeof name, "%s_box.f64", tag);
+    return dump(dir, name, box, sizeof box);
+}
+int main(int argc, char** argv) {
+    langsvr_context* ctx = NULL;
+    langsvr_scene* scene = NULL;
+    langsvr_query_result* r = NULL;
+    langsvr_camera cam;
+    langsvr_render_buffers b;
+    langsvr_query_options o;
+    float* rgb;
+    float* depth;
+    float emb[4096];
+    FILE* f;
+    size_t dim;
+    if (argc != 4) return 2;
+    f = fopen(argv[3], "rb");
+    if (!f) return 2;
+    dim = fread(emb, sizeof(float), 4096, f);
+    fclose(f);
+    TRY(langsvr_context_create(&ctx, NULL));
+    TRY(langsvr_scene_load(&scene, ctx, argv[1]));
+    TRY(langsvr_scene_get_camera(scene, 0, &cam));
+    rgb = malloc((size_t)cam.width * cam.height * 3 * sizeof(float));
+    depth = malloc((size_t)cam.width * cam.height * sizeof(float));
+    memset(&b, 0, sizeof b);
+    b.struct_size = sizeof b;
+    b.channels = LANGSVR_CHANNEL_RGB | LANGSVR_CHANNEL_DEPTH;
+    b.rgb = rgb;
+    b.depth = depth;
+    TRY(langsvr_render(scene, &cam, &b));
+    if (!dump(argv[2], "rgb.f32", rgb, (size_t)cam.width * cam.height * 3 * sizeof(float))) return 1;
+    if (!dump(argv[2], "depth.f32", depth, (size_t)cam.width * cam.height * sizeof(float))) return 1;
+    TRY(langsvr_query_options_init(&o, sizeof o));
+    o.camera = &cam;
+    TRY(langsvr_query_text(&r, scene, "red ball", &o));
+    if (!answer(argv[2], "text", r)) return 1;
+    langsvr_query_result_release(r);
+    TRY(langsvr_query_embedding(&r, scene, emb, dim, &o));
+    if (!answer(argv[2], "embedding", r)) return 1;
+    langsvr_query_result_release(r);
+    langsvr_scene_release(scene);
+    langsvr_context_release(ctx);
+    free(rgb);
+    free(depth);
+    return 0;
+}
+"""
+
+
+class TestAgainstC(Base):
+    def test_render_and_queries_equal_a_c_program(self) -> None:
+        """Renders and answers a text and an embedding query in Python and in a C program over
+        the same library and scene file; every array must be bit-identical."""
+        library = Path(os.environ["LANGSVR_LIBRARY"])
+        scene = shared_scene()
+        path = self.tmp / "scene.lsvr"
+        scene.save(path)
+        loaded = langsvr.Scene.load(scene.context, path)
+        emb = np.random.default_rng(7).standard_normal(loaded.info.embedding_dim).astype(np.float32)
+        (self.tmp / "emb.f32").write_bytes(emb.tobytes())
+        src, exe = self.tmp / "reference.c", self.tmp / "reference"
+        src.write_text(C_REFERENCE)
+        includes = [REPO / "include", REPO / "build" / "include", library.parent / "include"]
+        cmd = ["cc", "-std=c99", "-O1", *[f"-I{p}" for p in includes], str(src), str(library),
+               f"-Wl,-rpath,{library.parent}", "-o", str(exe)]
+        build = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        if build.returncode != 0:
+            self.skipTest(f"cannot build the C reference program: {build.stderr[:500]}")
+        out = self.tmp / "c"
+        out.mkdir()
+        run = subprocess.run([str(exe), str(path), str(out), str(self.tmp / "emb.f32")], capture_output=True,
+                             text=True, timeout=300)
+        self.assertEqual(run.returncode, 0, run.stderr)
+
+        def read(name: str, dtype: Any = np.float32) -> np.ndarray:
+            return np.frombuffer((out / name).read_bytes(), dtype=dtype)
+
+        cam = loaded.camera(0)
+        images = loaded.render(cam, ("rgb", "depth"))
+        np.testing.assert_array_equal(images["rgb"].ravel(), read("rgb.f32"))
+        np.testing.assert_array_equal(images["depth"].ravel(), read("depth.f32"))
+        for tag, result in (("text", loaded.query_text("red ball", camera=cam)),
+                            ("embedding", loaded.query_embedding(emb, camera=cam))):
+            np.testing.assert_array_equal(result.relevancy_map.ravel(), read(f"{tag}_map.f32"))
+            np.testing.assert_array_equal(result.voxel_relevancy, read(f"{tag}_voxels.f32"))
+            box = result.best_box
+            c_box = read(f"{tag}_box.f64", np.float64)
+            if box is not None:
+                np.testing.assert_array_equal(np.concatenate([np.asarray(v, dtype=np.float64) for v in box]), c_box)
+
+
 class TestTextEncoderCallback(Base):
     """The Context's text_encoder callable, through the C trampoline."""
 
