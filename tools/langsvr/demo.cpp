@@ -121,9 +121,9 @@ int cmd_demo(int argc, char** argv) {
     so.seed = uint64_t(args.get_int("seed", 1, 0, 9223372036854775807LL));
     // Many small views rather than few large ones: each mask's language row carries per-view
     // noise and 15% of masks are wrong, and every voxel's latent is in effect a robust average
-    // over the views that see it. At about the same pixel count, 128 views at 72x72 scored mIoU
-    // 63% against 39% for 24 views at 128x128, and also trained faster with a better PSNR
-    // (docs/benchmarks.md).
+    // over the views that see it. 128 views at 72x72 (663k pixels) scored mIoU 63% against 39%
+    // for 24 views at 128x128 (393k pixels), and also trained faster (smaller renders per
+    // iteration) with a better held-out PSNR (docs/benchmarks.md).
     so.num_views = int(args.get_int("views", 128, 2));
     so.width = int(args.get_int("width", 72, 16, 4096));
     so.height = int(args.get_int("height", 72, 16, 4096));
