@@ -65,6 +65,9 @@ struct DatasetOptions {
     int test_every = 8;            ///< every n-th view (sorted by file name) is held out; 0: none
     bool white_background = true;  ///< NeRF-synthetic RGBA: composite on white (else black)
     bool undistort = true;         ///< remove lens distortion at load (else ignore it)
+    /// LangSplat feature files (io/langsplat_features.h): "auto" reads the dataset folder's
+    /// `language_features/` when it exists, "none" reads none, anything else names the folder.
+    std::string language_features = "auto";
 };
 
 /// Loads a dataset, detecting its kind: a folder or file with transforms*.json (NeRF /

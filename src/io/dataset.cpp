@@ -8,6 +8,7 @@
 
 #include "langsvr/common.h"
 #include "langsvr/io/colmap.h"
+#include "langsvr/io/langsplat_features.h"
 #include "langsvr/io/loading.h"
 #include "langsvr/io/transforms_json.h"
 
@@ -15,7 +16,9 @@ namespace langsvr {
 
 namespace fs = std::filesystem;
 
-Dataset load_dataset(const std::string& path, const DatasetOptions& options, const LoadProgress& progress) {
+namespace {
+
+Dataset load_views(const std::string& path, const DatasetOptions& options, const LoadProgress& progress) {
     std::error_code ec;
     const fs::path p(path);
     if (!fs::exists(p, ec)) throw Error(Status::io_error, fmt::format("{}: dataset path not found", path));
@@ -36,6 +39,15 @@ Dataset load_dataset(const std::string& path, const DatasetOptions& options, con
                             "(cameras.bin + images.bin or cameras.txt + images.txt) in sparse/0, colmap/sparse/0, sparse "
                             "or the folder itself",
                             path));
+}
+
+}  // namespace
+
+Dataset load_dataset(const std::string& path, const DatasetOptions& options, const LoadProgress& progress) {
+    const std::string features = language_features_folder(path, options.language_features);  // a bad folder fails first
+    Dataset ds = load_views(path, options, progress);
+    if (!features.empty()) attach_langsplat_features(ds, features, progress);
+    return ds;
 }
 
 Dataset load_dataset(const std::string& path, const DatasetOptions& options) { return load_dataset(path, options, {}); }

@@ -43,6 +43,7 @@ struct FrameSpec {
 struct FileSpec {
     std::vector<FrameSpec> frames;
     bool nerf_synthetic = false;  // camera_angle_x and no fl_x
+    std::optional<SceneBounds> bounds;  // langsvr's "langsvr_bounds": a bounded scene with this box
 };
 
 std::optional<double> number(const json& obj, const char* key, const std::string& what) {
@@ -97,6 +98,22 @@ FileSpec parse_file(const std::string& json_path) {
 
     FileSpec spec;
     spec.nerf_synthetic = number(doc, "camera_angle_x", json_path).has_value() && !number(doc, "fl_x", json_path).has_value();
+    if (const auto b = doc.find("langsvr_bounds"); b != doc.end()) {
+        // Written by write_synth_dataset: a bounded scene (no background shells) in this cube.
+        const std::string what = fmt::format("{}: 'langsvr_bounds'", json_path);
+        const auto c = b->is_object() ? b->find("center") : b->end();
+        const std::optional<double> r = number(*b, "radius", what);
+        if (!b->is_object() || c == b->end() || !c->is_array() || c->size() != 3 || !(*c)[0].is_number() || !(*c)[1].is_number() ||
+            !(*c)[2].is_number() || !r)
+            throw Error(Status::format_error, fmt::format("{} must be {{\"center\": [x, y, z], \"radius\": r}}", what));
+        SceneBounds sb;
+        sb.center = {(*c)[0].get<double>(), (*c)[1].get<double>(), (*c)[2].get<double>()};
+        sb.radius = *r;
+        if (!std::isfinite(sb.center.x) || !std::isfinite(sb.center.y) || !std::isfinite(sb.center.z) || !std::isfinite(sb.radius) ||
+            !(sb.radius > 0))
+            throw Error(Status::format_error, fmt::format("{}: centre and radius must be finite, radius positive", what));
+        spec.bounds = sb;
+    }
     const fs::path base = fs::path(json_path).parent_path();
     if (doc.contains("is_fisheye") && doc["is_fisheye"].is_boolean() && doc["is_fisheye"].get<bool>())
         throw Error(Status::unsupported, fmt::format("{}: fisheye cameras are not supported", json_path));
@@ -261,7 +278,10 @@ Dataset load_transforms_dataset(const std::string& path, const DatasetOptions& o
                        std::make_move_iterator(views.end()));
     }
     if (std::any_of(alpha.begin(), alpha.end(), [](char a) { return a != 0; })) ds.background = background;
-    if (train.nerf_synthetic) {
+    if (train.bounds) {
+        ds.unbounded = false;
+        ds.bounds = *train.bounds;
+    } else if (train.nerf_synthetic) {
         ds.unbounded = false;
         ds.bounds.center = {0, 0, 0};
         ds.bounds.radius = 1.5;

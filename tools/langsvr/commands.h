@@ -6,5 +6,9 @@ namespace langsvr::cli {
 
 /// `langsvr demo`: the procedural room end to end (train, save, reload, render, query, score).
 int cmd_demo(int argc, char** argv);
+/// `langsvr synth`: the procedural room written to disk in the file loaders' layouts.
+int cmd_synth(int argc, char** argv);
+/// `langsvr eval-ovs`: the LERF-OVS protocol over trained scenes and label folders.
+int cmd_eval_ovs(int argc, char** argv);
 
 }  // namespace langsvr::cli

@@ -17,6 +17,7 @@
 #include "langsvr/image.h"
 #include "langsvr/io/lsvr_file.h"
 #include "langsvr/language/text_encoder.h"
+#include "langsvr/query/ovs_evaluation.h"
 #include "langsvr/query/ovs_labels.h"
 #include "langsvr/query/relevancy.h"
 #include "langsvr/query/scene_query.h"
@@ -50,61 +51,14 @@ std::vector<query::OvsCategory> categories_of(const std::vector<synth::EvalLabel
     return out;
 }
 
-struct OvsScore {
-    double miou = 0, accuracy = 0;
-    int pairs = 0;
-    struct Category {
-        double iou = 0;
-        int hits = 0, pairs = 0;
-    };
-    std::map<std::string, Category> per_category;
-};
-
-/// LangSplat's protocol over the labelled views: every category annotated in a view is queried
-/// in that view; IoU of the chosen level's mask and a localization hit per (view, category).
-/// Each view's latent maps are rendered once and shared by its categories.
-OvsScore score_ovs(const Scene& scene, const synth::SynthScene& synth, const TextEncoder& encoder, bool verbose) {
-    OvsScore s;
-    const SceneLanguage& lang = *scene.language;
-    const int k = lang.codec.latent_dim, channels = scene.voxels.fields.feature_dim;
-    std::map<std::string, query::QueryEmbeddings> embeddings;
+/// The labelled novel views of the procedural room as evaluation input (exact visible masks).
+std::vector<query::OvsView> ovs_views_of(const synth::SynthScene& synth) {
+    std::vector<query::OvsView> views;
     for (size_t v = 0; v < synth.eval_views.size(); ++v) {
         const Camera& cam = synth.eval_views[v].camera;
-        raster::RenderResult<float> fwd;
-        raster::render_forward(scene.voxels.grid, params_of(scene.voxels), cam, render_settings_for(scene.voxels),
-                               raster::channel_feature, fwd);
-        const size_t pixels = size_t(cam.width) * cam.height;
-        for (const query::OvsCategory& c : categories_of(synth.eval_labels[v], cam.width, cam.height)) {
-            auto it = embeddings.find(c.category);
-            if (it == embeddings.end()) it = embeddings.emplace(c.category, query::embed_text(encoder, c.category)).first;
-            std::vector<ImageF> level_maps;
-            for (size_t li = 0; li < lang.levels.size(); ++li) {
-                ImageF map(cam.width, cam.height, 1);
-                query::latent_relevancy(lang.codec, it->second, fwd.feature.data() + li * k, pixels, size_t(channels), map.data.data());
-                level_maps.push_back(std::move(map));
-            }
-            const query::QueryEvaluation e = query::evaluate_query(level_maps, c.mask, c.boxes);
-            if (verbose) {
-                const query::Segmentation seg = query::segment(level_maps[0]);
-                size_t predicted = 0, truth = 0;
-                for (size_t p = 0; p < pixels; ++p) predicted += seg.mask.data[p], truth += c.mask.data[p];
-                fmt::print("    view {} {:<16} IoU {:5.1f}%  {}  predicted {} px, true {} px\n", v, c.category, 100 * e.iou,
-                           e.hit ? "hit " : "miss", predicted, truth);
-            }
-            s.miou += e.iou;
-            s.accuracy += e.hit ? 1 : 0;
-            s.pairs += 1;
-            OvsScore::Category& cat = s.per_category[c.category];
-            cat.iou += e.iou;
-            cat.hits += e.hit;
-            cat.pairs += 1;
-        }
+        views.push_back({synth.eval_views[v].name, cam, categories_of(synth.eval_labels[v], cam.width, cam.height)});
     }
-    if (s.pairs) {
-        s.miou /= s.pairs;
-        s.accuracy /= s.pairs;
-    }
-    return s;
+    return views;
 }
 
 }  // namespace
@@ -225,13 +179,17 @@ int cmd_demo(int argc, char** argv) {
         queries.push_back(j);
     }
 
-    const OvsScore ovs = score_ovs(scene, synth, *encoder, args.flag("verbose"));
+    const query::OvsReport ovs = query::evaluate_ovs(scene, *encoder, ovs_views_of(synth));
+    if (args.flag("verbose"))
+        for (const query::OvsPair& p : ovs.pairs)
+            fmt::print("    {} {:<16} IoU {:5.1f}%  {}  predicted {} px, true {} px\n", p.view, p.category, 100 * p.iou,
+                       p.hit ? "hit " : "miss", p.predicted_pixels, p.true_pixels);
     fmt::print("[6/6] open-vocabulary scores over {} (view, category) pairs (LangSplat protocol): mIoU {:.1f}%, localization {:.1f}%\n",
-               ovs.pairs, 100 * ovs.miou, 100 * ovs.accuracy);
+               ovs.pairs.size(), 100 * ovs.miou, 100 * ovs.accuracy);
     nlohmann::json per_category = nlohmann::json::object();
     for (const auto& [name, c] : ovs.per_category) {
-        fmt::print("  {:<16} views {}  IoU {:5.1f}%  localized {}/{}\n", name, c.pairs, 100 * c.iou / c.pairs, c.hits, c.pairs);
-        per_category[name] = {{"views", c.pairs}, {"miou", c.iou / c.pairs}, {"hits", c.hits}};
+        fmt::print("  {:<16} views {}  IoU {:5.1f}%  localized {}/{}\n", name, c.pairs, 100 * c.miou, c.hits, c.pairs);
+        per_category[name] = {{"views", c.pairs}, {"miou", c.miou}, {"hits", c.hits}};
     }
 
     const nlohmann::json result = {{"program", "langsvr demo"},
@@ -245,7 +203,7 @@ int cmd_demo(int argc, char** argv) {
                                    {"voxels", scene.voxels.num_voxels()},
                                    {"psnr", heldout.psnr},
                                    {"ssim", heldout.ssim},
-                                   {"ovs_pairs", ovs.pairs},
+                                   {"ovs_pairs", ovs.pairs.size()},
                                    {"miou", ovs.miou},
                                    {"localization_accuracy", ovs.accuracy},
                                    {"per_category", per_category},

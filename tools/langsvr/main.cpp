@@ -57,6 +57,18 @@ commands:
           for a stored camera (default 0) the 2D relevancy and mask; --out writes
           query_voxels.ply, query_relevancy.png/.exr and query_mask.png. Scenes trained on
           CLIP features need --clip-model (a file from scripts/convert_clip_weights.py).
+  eval-ovs --scene FILE.lsvr --labels DIR [--cameras FILE] [--clip-model FILE] [--json FILE]
+          [--verbose]   (repeat --scene/--labels[/--cameras] for several scenes)
+          The LERF-OVS protocol (LangSplat's): every category of every label file in DIR is
+          queried in its view; prints per-category IoU and localization, mIoU and accuracy per
+          scene and averaged over scenes. Label frames are matched by name to the scene's
+          stored cameras or to those of --cameras (a transforms*.json or dataset), resized to
+          the label size.
+  synth   --out DIR [--seed S] [--views N] [--width W] [--height H] [--eval-views N]
+          [--eval-size S]
+          Writes the procedural room as files: images, transforms_{train,test,eval}.json,
+          LangSplat features (language_features/) and LERF-OVS labels (labels/), so that
+          train and eval-ovs run on it as on a real capture.
   info    --scene FILE
           Voxel count, levels, bounds and fields of a scene.
 
@@ -314,6 +326,8 @@ int main(int argc, char** argv) {
         if (cmd == "eval") return cmd_eval(argc, argv);
         if (cmd == "info") return cmd_info(argc, argv);
         if (cmd == "query") return cmd_query(argc, argv);
+        if (cmd == "synth") return cli::cmd_synth(argc, argv);
+        if (cmd == "eval-ovs") return cli::cmd_eval_ovs(argc, argv);
         fmt::print(stderr, "langsvr: unknown command '{}'\n\n{}", cmd, kUsage);
         return 2;
     } catch (const cli::UsageError& e) {

@@ -203,6 +203,20 @@ SynthScene make_synth_scene(const SynthOptions& options = {});
 /// The cameras make_synth_scene uses: first the num_views orbit views, then the eval views.
 std::vector<Camera> make_synth_cameras(const SynthOptions& options, const ProceduralScene& scene);
 
+/// Writes the dataset to `dir` in the layouts the file loaders read, so the procedural room
+/// trains and evaluates through the same code paths as a real capture:
+///  - `images/<name>.png`, `transforms_train.json` and `transforms_test.json` (NeRF axes, fl_x/
+///    fl_y/cx/cy/w/h per frame; the room's bounds under the langsvr key "langsvr_bounds");
+///  - `language_features/<name>_f.npy`, `<name>_s.npy` (LangSplat layout) and
+///    `language_features/text_encoder.json` naming the lexicon encoder;
+///  - the labelled evaluation views: `transforms_eval.json` with their images, and LERF-OVS label
+///    files `labels/<name>.json`. Each visible object is written exactly: as one label object per
+///    horizontal run of its visible pixels (a two-point polygon, which fillPoly draws as that run),
+///    each carrying the object's bbox, so the union of a category's polygons is its visible mask
+///    and the union of its boxes its bbox.
+/// Existing files are replaced (each written atomically). Throws Error(io_error) naming the file.
+void write_synth_dataset(const SynthScene& scene, const std::string& dir);
+
 /// Outer boundary (Moore neighbour tracing) of the 8-connected component of `mask` (non-zero =
 /// inside) that contains the raster-first pixel of the largest component. Returns pixel
 /// coordinates of boundary pixels with collinear runs merged; empty for an empty mask.

@@ -8,8 +8,10 @@
 #include <vector>
 
 #include "langsvr/language/text_encoder.h"
+#include "langsvr/query/ovs_evaluation.h"
 #include "langsvr/query/relevancy.h"
 #include "langsvr/query/scene_query.h"
+#include "langsvr/render/scene_render.h"
 #include "langsvr/synth/lexicon_encoder.h"
 #include "langsvr/util/files.h"
 #include "test_support.h"
@@ -174,4 +176,92 @@ TEST_CASE("scene query: scenes without language and embeddings of the wrong widt
     CHECK_THROWS_AS(query::embed_vector(*lexicon, e.query.data(), 16), Error);
     CHECK_THROWS_WITH_AS(make_text_encoder({"clip", "ViT-B-16", 512, 0}, {}), doctest::Contains("text encoder callback"), Error);
     CHECK_THROWS_AS(make_text_encoder({}, {}), Error);
+}
+
+TEST_CASE("scene query: evaluate_ovs segments and localizes two objects against their rendered silhouettes") {
+    const synth::LexiconTextEncoder lex(512);
+    std::vector<float> rows;
+    for (const char* w : {"ball", "wall", "mug"}) {
+        const std::vector<float> v = lex.encode(w);
+        rows.insert(rows.end(), v.begin(), v.end());
+    }
+    const FeatureCodec codec = fit_pca_codec(rows.data(), 3, 512, 3);
+    // A 16^3 grid: a "ball" block on the left, a "wall" slab on the right, empty elsewhere. The
+    // one-voxel shell around each object (partly opaque: it shares the object's corners) carries
+    // the object's feature, the rest of the empty space "mug", which no query asks for.
+    Scene scene;
+    scene.voxels.grid = Grid::dense({0, 0, 0}, 1.0, 4);
+    reset_fields(scene.voxels, 3);
+    scene.voxels.inside_extent = 1.0;
+    const size_t n = scene.voxels.num_voxels();
+    std::vector<uint8_t> ball(n, 0), wall(n, 0), both(n, 0);
+    auto in_ball = [](Vec3d c, double pad) { return c.x > -0.45 - pad && c.x < -0.15 + pad && c.y > -0.15 - pad && c.y < 0.15 + pad && c.z > -0.15 - pad && c.z < 0.15 + pad; };
+    auto in_wall = [](Vec3d c, double pad) { return c.x > 0.2 - pad && c.x < 0.45 + pad && c.y > 0.3 - pad && c.y < 0.45 + pad && std::abs(c.z) < 0.4 + pad; };
+    std::vector<float> z_ball(3), z_wall(3), z_mug(3);
+    codec.encode(lex.encode("ball").data(), z_ball.data());
+    codec.encode(lex.encode("wall").data(), z_wall.data());
+    codec.encode(lex.encode("mug").data(), z_mug.data());
+    const double shell = 1.0 / 16;
+    for (size_t v = 0; v < n; ++v) {
+        const Vec3d c = scene.voxels.grid.voxel_center(v);
+        ball[v] = in_ball(c, 0);
+        wall[v] = in_wall(c, 0);
+        both[v] = ball[v] || wall[v];
+        const std::vector<float>& z = in_ball(c, shell) ? z_ball : in_wall(c, shell) ? z_wall : z_mug;
+        std::copy(z.begin(), z.end(), scene.voxels.fields.feature.begin() + v * 3);
+    }
+    auto densities = [&](const std::vector<uint8_t>& solid) {
+        std::vector<float> d(scene.voxels.grid.num_points(), -10.0f);
+        for (size_t v = 0; v < n; ++v)
+            if (solid[v])
+                for (int c = 0; c < 8; ++c) d[scene.voxels.grid.corners[v * 8 + c]] = 5.0f;
+        return d;
+    };
+    scene.voxels.fields.density = densities(both);
+    SceneLanguage lang;
+    lang.codec = codec;
+    lang.levels = {2};
+    lang.text_encoder = {"lexicon", "", 512, 0};
+    scene.language = lang;
+    const Camera cam = Camera::look_at({0, -2.0, 0.1}, {0, 0, 0}, {0, 0, 1}, 320, 240, 0.9);
+    // Ground truth: where each object alone is opaque in the view.
+    auto silhouette = [&](const std::vector<uint8_t>& solid) {
+        VoxelScene only = scene.voxels;
+        only.fields.density = densities(solid);
+        raster::RenderResult<float> r;
+        raster::render_forward(only.grid, params_of(only), cam, render_settings_for(only), 0u, r);
+        ImageT<uint8_t> m(cam.width, cam.height, 1);
+        for (size_t p = 0; p < m.data.size(); ++p) m.data[p] = r.transmittance[p] < 0.5f;
+        return m;
+    };
+    auto box_of = [](const ImageT<uint8_t>& m) {
+        query::Box2i b{m.width, m.height, -1, -1};
+        for (int y = 0; y < m.height; ++y)
+            for (int x = 0; x < m.width; ++x)
+                if (m.at(x, y, 0)) b = {std::min(b.x0, x), std::min(b.y0, y), std::max(b.x1, x), std::max(b.y1, y)};
+        return b;
+    };
+    const ImageT<uint8_t> ball_mask = silhouette(ball), wall_mask = silhouette(wall);
+    query::OvsView view{"v0", cam, {{"ball", ball_mask, {box_of(ball_mask)}}, {"wall", wall_mask, {box_of(wall_mask)}}}};
+    const auto encoder = make_text_encoder(scene.language->text_encoder, {});
+    const query::OvsReport r = query::evaluate_ovs(scene, *encoder, {view});
+    REQUIRE(r.pairs.size() == 2);
+    for (const query::OvsPair& p : r.pairs) {
+        INFO(p.category << " IoU " << p.iou << " predicted " << p.predicted_pixels << " true " << p.true_pixels);
+        CHECK(p.iou > 0.6);
+        CHECK(p.hit);
+        CHECK(p.segmentation_level == 2);
+        CHECK(p.true_pixels > 20);
+    }
+    CHECK(r.miou == doctest::Approx((r.pairs[0].iou + r.pairs[1].iou) / 2));
+    CHECK(r.accuracy == 1.0);
+    CHECK(r.per_category.at("ball").pairs == 1);
+    // Swapped ground truth scores badly: the evaluation is not blind to where things are.
+    query::OvsView swapped{"v0", cam, {{"ball", wall_mask, {box_of(wall_mask)}}, {"wall", ball_mask, {box_of(ball_mask)}}}};
+    const query::OvsReport bad = query::evaluate_ovs(scene, *encoder, {swapped});
+    CHECK(bad.miou < 0.2);
+    CHECK(bad.accuracy == 0.0);
+    // A mask of another size is refused.
+    query::OvsView wrong{"v0", cam.resized(32, 24), view.categories};
+    LANGSVR_CHECK_ERROR_CONTAINS(query::evaluate_ovs(scene, *encoder, {wrong}), "the mask of 'ball' is 320x240, the camera 32x24");
 }
