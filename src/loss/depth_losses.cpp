@@ -1,12 +1,21 @@
 // SPDX-License-Identifier: Apache-2.0
 #include "langsvr/loss/depth_losses.h"
 
+#include <algorithm>
 #include <cmath>
+#include <vector>
+
+#include "langsvr/common.h"
 
 namespace langsvr::loss {
 
+namespace {
+
+/// 1 - Pearson over the valid entries; `defined` says whether it was (>= 2 valid, both maps
+/// non-constant there). Undefined: returns 0 and adds nothing.
 template <class T>
-double depth_correlation_loss(const T* r, const T* d, const unsigned char* valid, size_t n, T* dL_dr, double weight) {
+double pearson_loss(const T* r, const T* d, const unsigned char* valid, size_t n, T* dL_dr, double weight, bool* defined) {
+    *defined = false;
     double count = 0, sum_r = 0, sum_d = 0;
     for (size_t i = 0; i < n; ++i) {
         if (valid && !valid[i]) continue;
@@ -28,6 +37,7 @@ double depth_correlation_loss(const T* r, const T* d, const unsigned char* valid
     var_d /= count;
     cov /= count;
     if (!(var_r > 1e-20) || !(var_d > 1e-20)) return 0.0;
+    *defined = true;
     const double sr = std::sqrt(var_r), sd = std::sqrt(var_d);
     const double rho = cov / (sr * sd);
     if (dL_dr) {
@@ -41,7 +51,123 @@ double depth_correlation_loss(const T* r, const T* d, const unsigned char* valid
     return 1.0 - rho;
 }
 
+}  // namespace
+
+template <class T>
+double depth_correlation_loss(const T* r, const T* d, const unsigned char* valid, size_t n, T* dL_dr, double weight) {
+    bool defined = false;
+    return pearson_loss(r, d, valid, n, dL_dr, weight, &defined);
+}
+
+template <class T>
+double patch_depth_correlation_loss(const T* r, const T* d, const unsigned char* valid, int width, int height, int patch, T* dL_dr,
+                                    double weight) {
+    if (width < 1 || height < 1 || patch < 2)
+        throw Error(Status::invalid_argument, "patch_depth_correlation_loss: need a positive image size and a patch of at least 2");
+    // Each tile is gathered into contiguous buffers and scored; the gradients of the scored tiles
+    // are scaled by 1 / (number of scored tiles) once that number is known.
+    std::vector<std::vector<size_t>> tile_pixels;
+    std::vector<std::vector<T>> tile_grads;
+    std::vector<T> tr, td;
+    std::vector<unsigned char> tv;
+    double total = 0;
+    for (int y0 = 0; y0 < height; y0 += patch)
+        for (int x0 = 0; x0 < width; x0 += patch) {
+            std::vector<size_t> idx;
+            for (int y = y0; y < std::min(height, y0 + patch); ++y)
+                for (int x = x0; x < std::min(width, x0 + patch); ++x) idx.push_back(size_t(y) * width + x);
+            tr.resize(idx.size()), td.resize(idx.size()), tv.resize(idx.size());
+            for (size_t j = 0; j < idx.size(); ++j) {
+                tr[j] = r[idx[j]];
+                td[j] = d[idx[j]];
+                tv[j] = valid ? valid[idx[j]] : 1;
+            }
+            std::vector<T> tg(idx.size(), T(0));
+            bool defined = false;
+            const double v = pearson_loss(tr.data(), td.data(), tv.data(), idx.size(), dL_dr ? tg.data() : nullptr, 1.0, &defined);
+            if (!defined) continue;
+            total += v;
+            tile_pixels.push_back(std::move(idx));
+            tile_grads.push_back(std::move(tg));
+        }
+    if (tile_pixels.empty()) return 0.0;
+    const double tiles = double(tile_pixels.size());
+    if (dL_dr)
+        for (size_t t = 0; t < tile_pixels.size(); ++t)
+            for (size_t j = 0; j < tile_pixels[t].size(); ++j) dL_dr[tile_pixels[t][j]] += T(weight / tiles * double(tile_grads[t][j]));
+    return total / tiles;
+}
+
+namespace {
+
+constexpr double kCosEps = 1e-12;
+
+template <class T>
+double dot(const T* a, const T* b, int n) {
+    double s = 0;
+    for (int c = 0; c < n; ++c) s += double(a[c]) * double(b[c]);
+    return s;
+}
+
+}  // namespace
+
+template <class T>
+double pattern_consistency_loss(const T* f, int cf, const T* g, int cg, const unsigned char* valid, int width, int height, T* dL_df,
+                                double weight) {
+    if (width < 1 || height < 1 || cf < 1 || cg < 1)
+        throw Error(Status::invalid_argument, "pattern_consistency_loss: need a positive image size and channel counts");
+    const size_t pixels = size_t(width) * height;
+    std::vector<double> norm_f(pixels), norm_g(pixels);
+    for (size_t p = 0; p < pixels; ++p) {
+        norm_f[p] = std::sqrt(dot(f + p * cf, f + p * cf, cf) + kCosEps);
+        norm_g[p] = std::sqrt(dot(g + p * cg, g + p * cg, cg) + kCosEps);
+    }
+    // First pass: the value and each pair's sign; the mean needs the pair count first.
+    double total = 0;
+    size_t pairs = 0;
+    struct Pair {
+        size_t p, q;
+        double sign, cos_f;
+    };
+    std::vector<Pair> used;
+    for (int y = 0; y < height; ++y)
+        for (int x = 0; x < width; ++x)
+            for (const auto& o : kPatternOffsets) {
+                const int qx = x + o[0], qy = y + o[1];
+                if (qx < 0 || qx >= width || qy >= height) continue;
+                const size_t p = size_t(y) * width + x, q = size_t(qy) * width + qx;
+                if (valid && (!valid[p] || !valid[q])) continue;
+                const double cos_f = dot(f + p * cf, f + q * cf, cf) / (norm_f[p] * norm_f[q]);
+                const double cos_g = dot(g + p * cg, g + q * cg, cg) / (norm_g[p] * norm_g[q]);
+                const double diff = cos_f - cos_g;
+                total += std::abs(diff);
+                ++pairs;
+                if (dL_df && diff != 0) used.push_back({p, q, diff > 0 ? 1.0 : -1.0, cos_f});
+            }
+    if (pairs == 0) return 0.0;
+    if (dL_df) {
+        // d cos(a, b) / d a = b / (n(a) n(b)) - cos(a, b) a / n(a)^2.
+        const double scale = weight / double(pairs);
+        for (const Pair& u : used) {
+            const T* a = f + u.p * cf;
+            const T* b = f + u.q * cf;
+            const double nab = norm_f[u.p] * norm_f[u.q], na2 = norm_f[u.p] * norm_f[u.p], nb2 = norm_f[u.q] * norm_f[u.q];
+            const double s = scale * u.sign;
+            for (int c = 0; c < cf; ++c) {
+                dL_df[u.p * cf + size_t(c)] += T(s * (double(b[c]) / nab - u.cos_f * double(a[c]) / na2));
+                dL_df[u.q * cf + size_t(c)] += T(s * (double(a[c]) / nab - u.cos_f * double(b[c]) / nb2));
+            }
+        }
+    }
+    return total / double(pairs);
+}
+
 template double depth_correlation_loss<float>(const float*, const float*, const unsigned char*, size_t, float*, double);
 template double depth_correlation_loss<double>(const double*, const double*, const unsigned char*, size_t, double*, double);
+template double patch_depth_correlation_loss<float>(const float*, const float*, const unsigned char*, int, int, int, float*, double);
+template double patch_depth_correlation_loss<double>(const double*, const double*, const unsigned char*, int, int, int, double*, double);
+template double pattern_consistency_loss<float>(const float*, int, const float*, int, const unsigned char*, int, int, float*, double);
+template double pattern_consistency_loss<double>(const double*, int, const double*, int, const unsigned char*, int, int, double*,
+                                                 double);
 
 }  // namespace langsvr::loss

@@ -1,6 +1,8 @@
 // SPDX-License-Identifier: Apache-2.0
 /// @file depth_losses.h
-/// @brief Depth-correlation loss against a monocular depth prior (scale and shift invariant).
+/// @brief Geometric distillation losses: depth correlation against a monocular depth prior (scale
+/// and shift invariant, whole image or patch-wise) and pattern consistency against a geometry
+/// foundation model's features (LangSVR's L_d and L_p).
 #pragma once
 
 #include <cstddef>
@@ -15,5 +17,28 @@ namespace langsvr::loss {
 template <class T>
 double depth_correlation_loss(const T* rendered, const T* prior, const unsigned char* valid, size_t count,
                               T* dL_drendered, double weight = 1.0);
+
+/// Patch-wise L_d: the width x height image is cut into patch x patch tiles (the last row and
+/// column of tiles may be smaller) and L_d is the mean of depth_correlation_loss over the tiles
+/// that have at least two valid pixels and non-constant maps; 0 if none has. The correlation is
+/// then only asked to hold locally, which tolerates a prior whose scale drifts across the image.
+/// ADDS weight * dL/dD_r into dL_drendered when non-null.
+template <class T>
+double patch_depth_correlation_loss(const T* rendered, const T* prior, const unsigned char* valid, int width, int height,
+                                    int patch, T* dL_drendered, double weight = 1.0);
+
+/// Neighbourhood of the pattern-consistency loss: each pixel with its right, lower-right, lower
+/// and lower-left neighbours, i.e. every pair of 8-connected pixels counted once.
+inline constexpr int kPatternOffsets[4][2] = {{1, 0}, {1, 1}, {0, 1}, {-1, 1}};
+
+/// L_p = mean over 8-connected pixel pairs (p, q), both valid, of |cos(f_p, f_q) - cos(g_p, g_q)|,
+/// with f the rendered features (channels_f per pixel, interleaved) and g the geometry features
+/// (channels_g, any width: only each map's own similarities are compared). The cosine is
+/// a.b / (n(a) n(b)) with n(a) = sqrt(a.a + 1e-12), so zero vectors give 0, not NaN. Returns 0 for
+/// no valid pair. ADDS weight * dL/df into dL_dfeatures when non-null (the geometry features are
+/// a fixed target). Accumulates in double; deterministic (single pass in pixel order).
+template <class T>
+double pattern_consistency_loss(const T* features, int channels_f, const T* geometry, int channels_g, const unsigned char* valid,
+                                int width, int height, T* dL_dfeatures, double weight = 1.0);
 
 }  // namespace langsvr::loss

@@ -74,3 +74,135 @@ TEST_CASE("depth correlation loss is invariant to scale and shift of either map,
     CHECK(depth_correlation_loss(r.data(), constant.data(), nullptr, 5, grad.data()) == 0.0);
     CHECK(grad == std::vector<double>(5, 0.0));
 }
+
+TEST_CASE("patch depth correlation: the mean of the per-tile losses, tiles without a defined correlation skipped") {
+    std::mt19937_64 rng(5);
+    std::uniform_real_distribution<double> u(0.5, 4.0);
+    const int w = 13, h = 9, patch = 4;  // 4 x 3 tiles, the last column and row of tiles smaller
+    std::vector<double> r(size_t(w) * h), d(r.size());
+    std::vector<unsigned char> valid(r.size(), 1);
+    for (size_t i = 0; i < r.size(); ++i) r[i] = u(rng), d[i] = 0.5 * r[i] + 0.5 * u(rng);
+    // Tile (0, 0) keeps a single valid pixel: no correlation there.
+    for (int y = 0; y < 4; ++y)
+        for (int x = 0; x < 4; ++x) valid[size_t(y) * w + x] = (x == 1 && y == 2);
+    double expected = 0;
+    int tiles = 0;
+    for (int y0 = 0; y0 < h; y0 += patch)
+        for (int x0 = 0; x0 < w; x0 += patch) {
+            std::vector<double> tr, td;
+            std::vector<unsigned char> tv;
+            for (int y = y0; y < std::min(h, y0 + patch); ++y)
+                for (int x = x0; x < std::min(w, x0 + patch); ++x) {
+                    const size_t i = size_t(y) * w + x;
+                    tr.push_back(r[i]), td.push_back(d[i]), tv.push_back(valid[i]);
+                }
+            int n = 0;
+            for (unsigned char v : tv) n += v;
+            if (n < 2) continue;
+            expected += reference(tr, td, tv);
+            ++tiles;
+        }
+    CHECK(tiles == 10);  // 12 tiles less tile (0, 0) and the 1x1 corner tile
+    std::vector<double> grad(r.size(), 0.0);
+    const double value = patch_depth_correlation_loss(r.data(), d.data(), valid.data(), w, h, patch, grad.data(), 2.0);
+    CHECK(value == doctest::Approx(expected / tiles).epsilon(1e-12));
+    for (size_t i = 0; i < r.size(); i += 5) {
+        const double step = 1e-6, saved = r[i];
+        r[i] = saved + step;
+        const double lp = patch_depth_correlation_loss(r.data(), d.data(), valid.data(), w, h, patch, (double*)nullptr, 1.0);
+        r[i] = saved - step;
+        const double lm = patch_depth_correlation_loss(r.data(), d.data(), valid.data(), w, h, patch, (double*)nullptr, 1.0);
+        r[i] = saved;
+        const double fd = 2.0 * (lp - lm) / (2 * step);
+        CHECK(std::abs(fd - grad[i]) <= 1e-3 * std::max(std::abs(fd), 1e-6) + 1e-9);
+        if (!valid[i]) CHECK(grad[i] == 0.0);
+    }
+    // One tile covering the image is the global loss; a perfectly correlated tile scores 0 and counts.
+    CHECK(patch_depth_correlation_loss(r.data(), d.data(), valid.data(), w, h, 64, (double*)nullptr) ==
+          doctest::Approx(depth_correlation_loss(r.data(), d.data(), valid.data(), r.size(), (double*)nullptr)).epsilon(1e-12));
+    std::vector<double> affine(r.size());
+    for (size_t i = 0; i < r.size(); ++i) affine[i] = 3 * r[i] + 1;
+    CHECK(patch_depth_correlation_loss(r.data(), affine.data(), nullptr, w, h, patch, (double*)nullptr) == doctest::Approx(0.0).scale(1));
+    CHECK_THROWS_AS(patch_depth_correlation_loss(r.data(), d.data(), nullptr, w, h, 1, (double*)nullptr), langsvr::Error);
+}
+
+namespace {
+/// L_p written from its definition: every pixel against each of its 8 neighbours (so every
+/// pair twice), halved; cosine with n(a) = sqrt(a.a + 1e-12).
+double pattern_reference(const std::vector<double>& f, int cf, const std::vector<double>& g, int cg,
+                         const std::vector<unsigned char>& valid, int w, int h) {
+    auto cosine = [](const double* a, const double* b, int n) {
+        double ab = 0, aa = 0, bb = 0;
+        for (int c = 0; c < n; ++c) ab += a[c] * b[c], aa += a[c] * a[c], bb += b[c] * b[c];
+        return ab / (std::sqrt(aa + 1e-12) * std::sqrt(bb + 1e-12));
+    };
+    double total = 0, pairs = 0;
+    for (int y = 0; y < h; ++y)
+        for (int x = 0; x < w; ++x)
+            for (int dy = -1; dy <= 1; ++dy)
+                for (int dx = -1; dx <= 1; ++dx) {
+                    const int qx = x + dx, qy = y + dy;
+                    if ((!dx && !dy) || qx < 0 || qy < 0 || qx >= w || qy >= h) continue;
+                    const size_t p = size_t(y) * w + x, q = size_t(qy) * w + qx;
+                    if (!valid[p] || !valid[q]) continue;
+                    total += std::abs(cosine(&f[p * cf], &f[q * cf], cf) - cosine(&g[p * cg], &g[q * cg], cg));
+                    pairs += 1;
+                }
+    return pairs ? total / pairs : 0.0;
+}
+}  // namespace
+
+TEST_CASE("pattern consistency loss: value equals the definition, gradient matches finite differences") {
+    std::mt19937_64 rng(17);
+    std::normal_distribution<double> g01(0, 1);
+    std::bernoulli_distribution keep(0.85);
+    for (int trial = 0; trial < 3; ++trial) {
+        const int w = 6 + trial, h = 5, cf = 4 + trial, cg = 3;  // different widths on purpose
+        std::vector<double> f(size_t(w) * h * cf), g(size_t(w) * h * cg);
+        std::vector<unsigned char> valid(size_t(w) * h);
+        for (double& v : f) v = g01(rng);
+        for (double& v : g) v = g01(rng);
+        for (auto& v : valid) v = keep(rng);
+        std::vector<double> grad(f.size(), 0.0);
+        const double value = pattern_consistency_loss(f.data(), cf, g.data(), cg, valid.data(), w, h, grad.data(), 0.5);
+        CHECK(value == doctest::Approx(pattern_reference(f, cf, g, cg, valid, w, h)).epsilon(1e-12));
+        CHECK(value > 0.1);
+        for (size_t i = 0; i < f.size(); i += 3) {
+            const double step = 1e-6, saved = f[i];
+            f[i] = saved + step;
+            const double lp = pattern_consistency_loss(f.data(), cf, g.data(), cg, valid.data(), w, h, (double*)nullptr);
+            f[i] = saved - step;
+            const double lm = pattern_consistency_loss(f.data(), cf, g.data(), cg, valid.data(), w, h, (double*)nullptr);
+            f[i] = saved;
+            const double fd = 0.5 * (lp - lm) / (2 * step);
+            CHECK(std::abs(fd - grad[i]) <= 1e-3 * std::max(std::abs(fd), 1e-6) + 1e-9);
+            if (!valid[i / size_t(cf)]) CHECK(grad[i] == 0.0);
+        }
+    }
+}
+
+TEST_CASE("pattern consistency loss: hand cases, equal patterns, zero vectors and errors") {
+    // 2x1 image: f orthogonal (cos 0), g parallel (cos 1): one pair, |0 - 1| = 1.
+    const std::vector<double> f = {1, 0, 0, 1}, g = {2, 5};
+    CHECK(pattern_consistency_loss(f.data(), 2, g.data(), 1, nullptr, 2, 1, (double*)nullptr) == doctest::Approx(1.0));
+    // Scaled copies have the same similarity pattern whatever the channel count.
+    std::mt19937_64 rng(2);
+    std::normal_distribution<double> g01(0, 1);
+    std::vector<double> a(4 * 3 * 3), b(4 * 3 * 6);
+    for (size_t p = 0; p < 12; ++p)
+        for (int c = 0; c < 3; ++c) {
+            a[p * 3 + size_t(c)] = g01(rng);
+            b[p * 6 + size_t(c)] = 2.5 * a[p * 3 + size_t(c)];
+            b[p * 6 + 3 + size_t(c)] = 0.0;
+        }
+    CHECK(pattern_consistency_loss(a.data(), 3, b.data(), 6, nullptr, 4, 3, (double*)nullptr) == doctest::Approx(0.0).scale(1));
+    // Zero vectors are finite (cos 0), and no valid pair gives 0.
+    const std::vector<double> zeros(8, 0.0);
+    std::vector<double> grad(8, 0.0);
+    const double z = pattern_consistency_loss(zeros.data(), 2, g.data(), 1, nullptr, 2, 1, grad.data());
+    CHECK(std::isfinite(z));
+    for (double v : grad) CHECK(std::isfinite(v));
+    const std::vector<unsigned char> none(2, 0);
+    CHECK(pattern_consistency_loss(f.data(), 2, g.data(), 1, none.data(), 2, 1, (double*)nullptr) == 0.0);
+    CHECK_THROWS_AS(pattern_consistency_loss(f.data(), 0, g.data(), 1, nullptr, 2, 1, (double*)nullptr), langsvr::Error);
+}
