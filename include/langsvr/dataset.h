@@ -68,6 +68,10 @@ struct DatasetOptions {
     /// LangSplat feature files (io/langsplat_features.h): "auto" reads the dataset folder's
     /// `language_features/` when it exists, "none" reads none, anything else names the folder.
     std::string language_features = "auto";
+    /// Depth priors and geometry features (io/view_priors.h), the same way: "auto" reads the
+    /// dataset folder's `depth_priors/` and `geometry_features/` when they exist.
+    std::string depth_priors = "auto";
+    std::string geometry_features = "auto";
 };
 
 /// Loads a dataset, detecting its kind: a folder or file with transforms*.json (NeRF /

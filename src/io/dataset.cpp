@@ -11,6 +11,7 @@
 #include "langsvr/io/langsplat_features.h"
 #include "langsvr/io/loading.h"
 #include "langsvr/io/transforms_json.h"
+#include "langsvr/io/view_priors.h"
 
 namespace langsvr {
 
@@ -44,9 +45,13 @@ Dataset load_views(const std::string& path, const DatasetOptions& options, const
 }  // namespace
 
 Dataset load_dataset(const std::string& path, const DatasetOptions& options, const LoadProgress& progress) {
-    const std::string features = language_features_folder(path, options.language_features);  // a bad folder fails first
+    // Bad folder options fail before the (slow) image loading.
+    const std::string features = language_features_folder(path, options.language_features);
+    const std::string depth = dataset_subfolder(path, options.depth_priors, kDepthPriorsFolder, "depth prior");
+    const std::string geometry = dataset_subfolder(path, options.geometry_features, kGeometryFeaturesFolder, "geometry feature");
     Dataset ds = load_views(path, options, progress);
     if (!features.empty()) attach_langsplat_features(ds, features, progress);
+    if (!depth.empty() || !geometry.empty()) attach_view_priors(ds, depth, geometry);
     return ds;
 }
 

@@ -175,17 +175,7 @@ void attach_langsplat_features(Dataset& dataset, const std::string& dir, const L
 }
 
 std::string language_features_folder(const std::string& dataset_path, const std::string& option) {
-    if (option == "none") return "";
-    std::error_code ec;
-    if (option != "auto" && !option.empty()) {
-        if (!fs::is_directory(option, ec))
-            throw Error(Status::io_error, fmt::format("{}: language feature folder not found", option));
-        return option;
-    }
-    fs::path root(dataset_path);
-    if (!fs::is_directory(root, ec)) root = root.parent_path();
-    const fs::path candidate = root / kLanguageFeaturesFolder;
-    return fs::is_directory(candidate, ec) ? candidate.string() : std::string();
+    return dataset_subfolder(dataset_path, option, kLanguageFeaturesFolder, "language feature");
 }
 
 }  // namespace langsvr

@@ -8,6 +8,7 @@
 #include <atomic>
 #include <cmath>
 #include <exception>
+#include <filesystem>
 #include <mutex>
 
 #include "langsvr/common.h"
@@ -151,6 +152,20 @@ bool natural_less(const std::string& a, const std::string& b) {
     }
     if ((a.size() - i) != (b.size() - j)) return a.size() - i < b.size() - j;
     return a < b;  // equal up to leading zeros: any strict, consistent order
+}
+
+std::string dataset_subfolder(const std::string& dataset_path, const std::string& option, const char* default_name, const char* what) {
+    if (option == "none") return "";
+    std::error_code ec;
+    if (option != "auto" && !option.empty()) {
+        if (!std::filesystem::is_directory(option, ec))
+            throw Error(Status::io_error, fmt::format("{}: {} folder not found", option, what));
+        return option;
+    }
+    std::filesystem::path root(dataset_path);
+    if (!std::filesystem::is_directory(root, ec)) root = root.parent_path();
+    const std::filesystem::path candidate = root / default_name;
+    return std::filesystem::is_directory(candidate, ec) ? candidate.string() : std::string();
 }
 
 void parallel_load(size_t n, const std::function<void(size_t)>& load, const LoadProgress& progress) {

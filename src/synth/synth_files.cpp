@@ -7,6 +7,8 @@
 
 #include "langsvr/common.h"
 #include "langsvr/io/langsplat_features.h"
+#include "langsvr/io/npy.h"
+#include "langsvr/io/view_priors.h"
 #include "langsvr/synth/procedural_scene.h"
 #include "langsvr/util/files.h"
 #include "langsvr/util/parallel.h"
@@ -68,8 +70,9 @@ json label_json(const View& v, const std::vector<EvalLabel>& labels) {
 void write_synth_dataset(const SynthScene& scene, const std::string& dir) {
     const fs::path root(dir);
     const fs::path images = root / "images", features = root / kLanguageFeaturesFolder, labels = root / "labels";
+    const fs::path depth = root / kDepthPriorsFolder, geometry = root / kGeometryFeaturesFolder;
     std::error_code ec;
-    for (const fs::path& d : {root, images, features, labels}) {
+    for (const fs::path& d : {root, images, features, labels, depth, geometry}) {
         fs::create_directories(d, ec);
         if (!fs::is_directory(d, ec)) throw Error(Status::io_error, fmt::format("{}: cannot create the folder", d.string()));
     }
@@ -82,6 +85,12 @@ void write_synth_dataset(const SynthScene& scene, const std::string& dir) {
         const View& v = *all[i];
         write_png((images / (v.name + ".png")).string(), v.image);
         if (v.language) write_langsplat_features(features.string(), v.name, *v.language);
+        if (!v.depth_prior.empty())
+            write_npy((depth / (v.name + ".npy")).string(), {v.depth_prior.height, v.depth_prior.width}, v.depth_prior.data.data());
+        if (!v.geometry_features.empty())
+            write_npy((geometry / (v.name + ".npy")).string(),
+                      {v.geometry_features.height, v.geometry_features.width, v.geometry_features.channels},
+                      v.geometry_features.data.data());
     });
     write_language_encoder_id(features.string(), ds.text_encoder);
     write_transforms(root / "transforms_train.json", ds.train, ds.bounds);

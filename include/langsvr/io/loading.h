@@ -61,6 +61,12 @@ SceneBounds bounds_from_cameras(const std::vector<Camera>& cameras);
 /// "Natural" file-name order: digit runs compare by value (r_2 < r_10), the rest bytewise.
 bool natural_less(const std::string& a, const std::string& b);
 
+/// The folder of per-view files a DatasetOptions field names for the dataset at `dataset_path`:
+/// `option` "auto" (or "") gives `<dataset folder>/<default_name>` when it exists, else "";
+/// "none" gives ""; anything else is the folder itself, which must exist (else Error(io_error)
+/// naming it as `what`).
+std::string dataset_subfolder(const std::string& dataset_path, const std::string& option, const char* default_name, const char* what);
+
 /// Runs load(i) for i in [0, n) on the CPU threads. The first failure (lowest index) is
 /// rethrown after all threads stop; later items are skipped once one has failed.
 void parallel_load(size_t n, const std::function<void(size_t)>& load, const LoadProgress& progress);

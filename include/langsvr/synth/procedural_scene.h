@@ -209,6 +209,7 @@ std::vector<Camera> make_synth_cameras(const SynthOptions& options, const Proced
 ///    fl_y/cx/cy/w/h per frame; the room's bounds under the langsvr key "langsvr_bounds");
 ///  - `language_features/<name>_f.npy`, `<name>_s.npy` (LangSplat layout) and
 ///    `language_features/text_encoder.json` naming the lexicon encoder;
+///  - `depth_priors/<name>.npy` (H, W) and `geometry_features/<name>.npy` (H, W, C) (io/view_priors.h);
 ///  - the labelled evaluation views: `transforms_eval.json` with their images, and LERF-OVS label
 ///    files `labels/<name>.json`. Each visible object is written exactly: as one label object per
 ///    horizontal run of its visible pixels (a two-point polygon, which fillPoly draws as that run),

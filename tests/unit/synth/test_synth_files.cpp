@@ -44,6 +44,10 @@ void check_same_views(const std::vector<View>& a, const std::vector<View>& b) {
         REQUIRE(a[i].language.has_value());
         REQUIRE(b[i].language.has_value());
         CHECK(a[i].language->rows == b[i].language->rows);
+        CHECK(a[i].depth_prior.data == b[i].depth_prior.data);
+        CHECK(a[i].depth_prior.width == b[i].depth_prior.width);
+        CHECK(a[i].geometry_features.data == b[i].geometry_features.data);
+        CHECK(a[i].geometry_features.channels == b[i].geometry_features.channels);
         for (size_t l = 0; l < 4; ++l) CHECK(a[i].language->levels[l].data == b[i].language->levels[l].data);
     }
 }
