@@ -188,4 +188,12 @@ LANGSVR_API langsvr_status langsvr_query_result_save_ply(const langsvr_query_res
     LANGSVR_API_END(result ? result->scene->context : nullptr)
 }
 
+LANGSVR_API langsvr_status langsvr_query_result_save_voxels(const langsvr_query_result* result, const char* path_utf8) {
+    LANGSVR_API_BEGIN
+    LANGSVR_CHECK_ARG(result && path_utf8, "result or path is NULL");
+    query::write_query_voxels(path_utf8, result->scene->scene, result->result);
+    return LANGSVR_OK;
+    LANGSVR_API_END(result ? result->scene->context : nullptr)
+}
+
 }  // extern "C"

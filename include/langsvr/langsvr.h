@@ -252,6 +252,12 @@ LANGSVR_API langsvr_status langsvr_query_result_instance(const langsvr_query_res
                                                          float* peak_relevancy);
 /** Writes the masked voxels' centres (with colour and relevancy) as a binary PLY point cloud, atomically. */
 LANGSVR_API langsvr_status langsvr_query_result_save_ply(const langsvr_query_result* result, const char* path_utf8);
+/** Writes the masked voxels as a mesh of boxes, atomically: ".ply" (binary PLY with colour,
+ *  relevancy and instance properties), ".gltf" (embedded buffer) or ".glb", chosen by the
+ *  extension. In glTF every instance is its own node ("instance_0" holds the best match), with
+ *  vertex colours and the custom attributes _RELEVANCY and _LABEL. INVALID_ARGUMENT for another
+ *  extension. */
+LANGSVR_API langsvr_status langsvr_query_result_save_voxels(const langsvr_query_result* result, const char* path_utf8);
 
 /* ---- training -------------------------------------------------------------------------------- */
 

@@ -343,6 +343,10 @@ public:
     void save_ply(const std::string& path) const {
         check(langsvr_query_result_save_ply(checked("QueryResult::save_ply"), path.c_str()));
     }
+    /// Writes the masked voxels as boxes: .ply, .gltf or .glb by the extension (one glTF node per instance).
+    void save_voxels(const std::string& path) const {
+        check(langsvr_query_result_save_voxels(checked("QueryResult::save_voxels"), path.c_str()));
+    }
 
 private:
     using Handle::Handle;

@@ -280,9 +280,23 @@ SceneQueryResult query_scene(const Scene& scene, const QueryEmbeddings& e, const
         }
     }
     for (int i = 0; i < count; ++i) r.instances[i].center = r.instances[i].center * (1.0 / volume[i]);
-    std::sort(r.instances.begin(), r.instances.end(), [](const QueryInstance& a, const QueryInstance& b) {
-        return a.peak_relevancy != b.peak_relevancy ? a.peak_relevancy > b.peak_relevancy : a.voxels > b.voxels;
+    // Best first; voxel_instance follows the new order.
+    std::vector<int> order(static_cast<size_t>(count));
+    std::iota(order.begin(), order.end(), 0);
+    std::stable_sort(order.begin(), order.end(), [&](int a, int b) {
+        const QueryInstance &x = r.instances[size_t(a)], &y = r.instances[size_t(b)];
+        return x.peak_relevancy != y.peak_relevancy ? x.peak_relevancy > y.peak_relevancy : x.voxels > y.voxels;
     });
+    std::vector<QueryInstance> sorted(static_cast<size_t>(count));
+    std::vector<int> rank(static_cast<size_t>(count));
+    for (int i = 0; i < count; ++i) {
+        sorted[size_t(i)] = r.instances[size_t(order[size_t(i)])];
+        rank[size_t(order[size_t(i)])] = i;
+    }
+    r.instances = std::move(sorted);
+    r.voxel_instance.assign(n, -1);
+    for (size_t v = 0; v < n; ++v)
+        if (label[v] >= 0) r.voxel_instance[v] = rank[size_t(label[v])];
     return r;
 }
 

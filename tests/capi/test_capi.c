@@ -493,7 +493,19 @@ static void test_round_trip_and_query(void) {
         scratch_path(path, sizeof path, "capi_query.ply");
         CHECK_OK(langsvr_query_result_save_ply(result, path));
         remove(path);
+        scratch_path(path, sizeof path, "capi_query.glb");
+        CHECK_OK(langsvr_query_result_save_voxels(result, path));
+        {
+            FILE* f = fopen(path, "rb");
+            char magic[4] = {0};
+            CHECK(f != NULL && fread(magic, 1, 4, f) == 4 && memcmp(magic, "glTF", 4) == 0);
+            if (f) fclose(f);
+        }
+        remove(path);
+        scratch_path(path, sizeof path, "capi_query.obj");
+        CHECK_STATUS(langsvr_query_result_save_voxels(result, path), LANGSVR_ERROR_INVALID_ARGUMENT);
     }
+    CHECK_STATUS(langsvr_query_result_save_voxels(NULL, path), LANGSVR_ERROR_INVALID_ARGUMENT);
     langsvr_query_result_release(result);
     free(rgb1);
     free(rgb2);

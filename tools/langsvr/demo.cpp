@@ -145,6 +145,7 @@ int cmd_demo(int argc, char** argv) {
         for (float& h : heat.data) h = std::clamp(2.0f * h - 1.0f, 0.0f, 1.0f);
         write_png((out / (stem + "_relevancy.png")).string(), overlay_heat(view_rgb, heat));
         query::write_query_ply((out / (stem + "_voxels.ply")).string(), scene, r);
+        query::write_query_voxels((out / (stem + "_voxels.glb")).string(), scene, r);
         // The protocol's 2D mask, and the true visible pixels where view 0 labels the text.
         auto mask_png = [](const ImageT<uint8_t>& m) {
             Image8 img(m.width, m.height, 1);
@@ -174,7 +175,7 @@ int cmd_demo(int argc, char** argv) {
                 j["true_box_min"] = {obj.bbox_min.x, obj.bbox_min.y, obj.bbox_min.z};
                 j["true_box_max"] = {obj.bbox_max.x, obj.bbox_max.y, obj.bbox_max.z};
             }
-        fmt::print("  \"{}\": best pixel ({}, {}); 3D: {}\n    wrote {}_relevancy.png, {}_voxels.ply\n", text, r.best_x, r.best_y, where, stem,
+        fmt::print("  \"{}\": best pixel ({}, {}); 3D: {}\n    wrote {}_relevancy.png, {}_voxels.ply/.glb\n", text, r.best_x, r.best_y, where, stem,
                    stem);
         queries.push_back(j);
     }

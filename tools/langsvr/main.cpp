@@ -55,7 +55,8 @@ commands:
           [--relative-threshold F] [--min-opacity A] [--clip-model FILE]
           Answers a text query: matching voxels, instances with world boxes and centroids, and
           for a stored camera (default 0) the 2D relevancy and mask; --out writes
-          query_voxels.ply, query_relevancy.png/.exr and query_mask.png. Scenes trained on
+          query_voxels.ply (points), query_voxels.glb (boxes, one node per instance),
+          query_relevancy.png/.exr and query_mask.png. Scenes trained on
           CLIP features need --clip-model (a file from scripts/convert_clip_weights.py).
   eval-ovs --scene FILE.lsvr --labels DIR [--cameras FILE] [--clip-model FILE] [--json FILE]
           [--verbose]   (repeat --scene/--labels[/--cameras] for several scenes)
@@ -268,6 +269,7 @@ int cmd_query(int argc, char** argv) {
         const fs::path out = args.get("out");
         fs::create_directories(out);
         query::write_query_ply((out / "query_voxels.ply").string(), scene, r);
+        query::write_query_voxels((out / "query_voxels.glb").string(), scene, r);
         if (r.has_map) {
             const Image8 rgb = to_image8(render_rgb(scene.voxels, *o.camera, render_settings_for(scene.voxels)));
             ImageF heat = r.relevancy;

@@ -932,6 +932,13 @@ class QueryResult(_Handle):
         with _use(self) as h:
             _call(lib.langsvr_query_result_save_ply, h, p)
 
+    def save_voxels(self, path: PathLike) -> None:
+        """Writes the masked voxels as boxes, atomically: .ply, .gltf or .glb by the extension
+        (in glTF one node per instance, "instance_0" the best match)."""
+        p = _path_bytes(path)
+        with _use(self) as h:
+            _call(lib.langsvr_query_result_save_voxels, h, p)
+
     def __repr__(self) -> str:
         if self.closed:
             return "<langsvr.QueryResult (closed)>"

@@ -304,6 +304,7 @@ _FUNCTIONS = [
         [query_result_p, c_int32, _double3, _double3, _double3, POINTER(c_uint64), POINTER(c_float)],
     ),
     ("langsvr_query_result_save_ply", langsvr_status, [query_result_p, c_char_p]),
+    ("langsvr_query_result_save_voxels", langsvr_status, [query_result_p, c_char_p]),
     # training
     ("langsvr_train_options_init", langsvr_status, [POINTER(langsvr_train_options), c_uint32]),
     (

@@ -528,6 +528,13 @@ class TestQuery(Base):
         ply = self.tmp / "answer.ply"
         r.save_ply(ply)
         self.assertTrue(ply.read_bytes().startswith(b"ply"))
+        glb = self.tmp / "answer.glb"
+        r.save_voxels(glb)
+        self.assertEqual(glb.read_bytes()[:4], b"glTF")
+        r.save_voxels(self.tmp / "answer.gltf")
+        self.assertIn(b'"asset"', (self.tmp / "answer.gltf").read_bytes())
+        with self.assertRaises(langsvr.InvalidArgumentError):
+            r.save_voxels(self.tmp / "answer.obj")
         with self.assertRaises(langsvr.InvalidArgumentError):
             scene.query_text("red ball", voxel_threshold=2.0)
 

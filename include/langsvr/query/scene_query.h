@@ -65,6 +65,7 @@ struct SceneQueryResult {
     std::vector<float> voxel_relevancy;  ///< [N]
     std::vector<uint8_t> voxel_mask;     ///< [N]
     std::vector<QueryInstance> instances;  ///< highest peak first
+    std::vector<int> voxel_instance;       ///< [N] index into instances of each masked voxel, else -1
 };
 
 /// Relevancy of latent vectors z ([count, k], stride floats apart) of one level against the
@@ -76,6 +77,11 @@ void latent_relevancy(const FeatureCodec& codec, const QueryEmbeddings& embeddin
 /// Answers a query over the scene. Throws Error(invalid_argument) if the scene has no language
 /// model or the embedding width differs from the codec's.
 SceneQueryResult query_scene(const Scene& scene, const QueryEmbeddings& embeddings, const SceneQueryOptions& options);
+
+/// Writes the masked voxels as boxes (io/voxel_export.h) with their colour, relevancy and
+/// instance index: ".ply", ".gltf" or ".glb" by the extension, one glTF node per instance
+/// ("instance_0" is the best match). Error(invalid_argument) for another extension.
+void write_query_voxels(const std::string& path, const Scene& scene, const SceneQueryResult& result);
 
 /// Writes the masked voxels' centres as a binary little-endian PLY point cloud (x y z float,
 /// red green blue uchar from the SH base colour, relevancy float, instance int), atomically.

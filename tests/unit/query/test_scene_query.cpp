@@ -162,6 +162,24 @@ TEST_CASE("scene query: the 3D mask keeps relevant opaque voxels and groups them
     CHECK(ply.find("element vertex " + std::to_string(masked) + "\n") != std::string::npos);
     const size_t header = ply.find("end_header\n") + 11;
     CHECK(ply.size() - header == masked * (12 + 3 + 4 + 4));
+
+    // Every masked voxel knows its instance (best first), and the instance sizes add up.
+    REQUIRE(ball.voxel_instance.size() == 64);
+    std::vector<size_t> per_instance(ball.instances.size(), 0);
+    for (size_t v = 0; v < 64; ++v) {
+        CHECK((ball.voxel_instance[v] >= 0) == bool(ball.voxel_mask[v]));
+        if (ball.voxel_instance[v] >= 0) per_instance[size_t(ball.voxel_instance[v])] += 1;
+    }
+    for (size_t i = 0; i < ball.instances.size(); ++i) {
+        CHECK(per_instance[i] == ball.instances[i].voxels);
+        CHECK(ball.voxel_instance[ball.instances[i].peak_voxel] == int(i));
+    }
+    const std::string glb = dir.file("query.glb");
+    query::write_query_voxels(glb, scene, ball);
+    CHECK(read_file_text(glb).substr(0, 4) == "glTF");
+    query::write_query_voxels(dir.file("query_boxes.ply"), scene, ball);
+    CHECK(read_file_text(dir.file("query_boxes.ply")).find("element face " + std::to_string(masked * 12) + "\n") != std::string::npos);
+    LANGSVR_CHECK_ERROR_CONTAINS(query::write_query_voxels(dir.file("query.obj"), scene, ball), "written as .ply, .gltf or .glb");
 }
 
 TEST_CASE("scene query: scenes without language and embeddings of the wrong width are refused") {
