@@ -311,7 +311,7 @@ int run(int argc, char** argv) {
             sink += query::query_scene(scene, e, options).instances.size();
         });
         timed(relevancy_only, [&] {
-            query::latent_relevancy(scene.language->codec, emb, scene.voxels.fields.feature.data(), n,
+            query::language_relevancy(*scene.language, emb, scene.voxels.fields.feature.data(), n,
                                     size_t(scene.voxels.fields.feature_dim), rel.data());
             sink += rel[0] > 2;
         });

@@ -24,6 +24,17 @@ void Scene::check_invariants() const {
         throw Error(Status::internal,
                     fmt::format("scene: feature_dim {} is not levels ({}) x codec latent_dim ({})",
                                 voxels.fields.feature_dim, levels.size(), language->codec.latent_dim));
+    if (!language->modulation.empty()) {
+        try {
+            language->modulation.check();
+        } catch (const Error& e) {
+            throw Error(Status::internal, fmt::format("scene: feature modulation: {}", e.what()));
+        }
+        if (language->modulation.k != language->codec.latent_dim || levels.size() != 1)
+            throw Error(Status::internal, fmt::format("scene: the feature modulation is for k = {} and one level; the codec has "
+                                                      "k = {} and the scene {} levels",
+                                                      language->modulation.k, language->codec.latent_dim, levels.size()));
+    }
     const size_t negatives = language->negatives.size();
     if (negatives != 0 && negatives != size_t(4) * size_t(language->codec.input_dim))
         throw Error(Status::internal, fmt::format("scene: {} negative-embedding values, expected 4 x {}", negatives,

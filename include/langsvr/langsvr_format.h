@@ -84,8 +84,19 @@ typedef struct LangsvrSectionEntry {
 #define LANGSVR_TAG_SH "sh"                    ///< f32 [N,16,3], required: SH coefficients, coefficient-major
 #define LANGSVR_TAG_FEATURE "feature"          ///< f32 [N,feature_dim]: language latent (may be omitted if empty)
 #define LANGSVR_TAG_CONFIDENCE "confidence"    ///< f32 [N], required: raw (pre-sigmoid) confidence
-#define LANGSVR_TAG_CODEC_MEAN "codec.mean"    ///< f32 [input_dim]: required when meta has "language"
-#define LANGSVR_TAG_CODEC_BASIS "codec.basis"  ///< f32 [latent_dim,input_dim]: required when meta has "language"
+#define LANGSVR_TAG_CODEC_MEAN "codec.mean"    ///< f32 [input_dim]: required when meta has a "pca" codec
+#define LANGSVR_TAG_CODEC_BASIS "codec.basis"  ///< f32 [latent_dim,input_dim]: required when meta has a "pca" codec
+/// f32, required when meta has an "autoencoder" codec: the encoder's layers one after another,
+/// each its weights [out,in] row-major then its biases [out]; the widths are meta's
+/// language.codec.encoder_widths (input_dim ... latent_dim). ReLU between layers, none after the last.
+#define LANGSVR_TAG_CODEC_ENCODER "codec.encoder"
+/// f32, required when meta has an "autoencoder" codec: the decoder's layers, laid out as
+/// codec.encoder, widths language.codec.decoder_widths (latent_dim ... input_dim).
+#define LANGSVR_TAG_CODEC_DECODER "codec.decoder"
+/// f32, required when meta has language.modulation {k, slots, hidden}: the feature modulation's
+/// parameter groups e1 [k,M], e2 [M,k], conv0..2 weight [3,3,in,out] and bias [out], one after
+/// another in that order (language/feature_modulation.h).
+#define LANGSVR_TAG_MODULATION "model.modulation"
 #define LANGSVR_TAG_NEGATIVES "negatives"      ///< f32 [4,input_dim], optional: canonical negative embeddings
 #define LANGSVR_TAG_CAMERAS "cameras"          ///< JSON array, optional: cameras the scene was made from
 #define LANGSVR_TAG_MODEL_PREFIX "model."      ///< reserved for network weights of later versions

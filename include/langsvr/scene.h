@@ -13,6 +13,7 @@
 #include "langsvr/camera.h"
 #include "langsvr/grid/voxel_scene.h"
 #include "langsvr/language/feature_codec.h"
+#include "langsvr/language/feature_modulation.h"
 
 namespace langsvr {
 
@@ -25,6 +26,10 @@ struct SceneLanguage {
     /// Embeddings of the canonical negatives ("object", "things", "stuff", "texture"),
     /// [4, codec.input_dim], so queries by embedding need no text encoder; may be empty.
     std::vector<float> negatives;
+    /// LangSVR's feature modulation (language/feature_modulation.h), or empty. When present the
+    /// scene has one level, and a rendered or stored latent z means m_f = softmax(z E1) E2 in the
+    /// codec's latent space: queries embed before they decode (query::language_relevancy).
+    FeatureModulation modulation;
 };
 
 /// A camera the scene was trained or evaluated with.

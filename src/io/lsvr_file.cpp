@@ -58,6 +58,7 @@ constexpr uint64_t kEntrySize = LANGSVR_FORMAT_ENTRY_SIZE;
 constexpr int kMaxJsonDepth = 256;  // nlohmann's dump and copy recurse: bound the nesting
 constexpr int64_t kMaxFeatureDim = 1 << 16;
 constexpr int64_t kMaxCodecDim = 1 << 24;
+constexpr size_t kMaxCodecLayers = 64;  // per autoencoder network
 
 uint64_t align_up(uint64_t x) { return (x + kAlign - 1) / kAlign * kAlign; }
 
@@ -359,6 +360,12 @@ void check_storable(const Scene& scene) {
     if (scene.language) {
         const FeatureCodec& c = scene.language->codec;
         if (c.input_dim > kMaxCodecDim || c.latent_dim > kMaxCodecDim) refuse("the codec's dimensions are too large");
+        for (const Mlp* net : {&c.encoder, &c.decoder}) {
+            if (net->layers.size() > kMaxCodecLayers)
+                refuse(fmt::format("the codec's networks have more than {} layers", kMaxCodecLayers));
+            for (const DenseLayer& layer : net->layers)
+                if (layer.in > kMaxCodecDim || layer.out > kMaxCodecDim) refuse("the codec's layers are too wide");
+        }
         if (scene.language->text_encoder.dim < 0) refuse("the text encoder's dimension is negative");
     }
     for (size_t i = 0; i < scene.cameras.size(); ++i)
@@ -385,8 +392,14 @@ json meta_json(const Scene& scene) {
     };
     if (scene.language) {
         const SceneLanguage& l = *scene.language;
+        json codec = {{"kind", l.codec.kind}, {"input_dim", l.codec.input_dim}, {"latent_dim", l.codec.latent_dim}};
+        if (l.codec.kind == "autoencoder") {
+            codec["activation"] = "relu";
+            codec["encoder_widths"] = l.codec.encoder.widths();
+            codec["decoder_widths"] = l.codec.decoder.widths();
+        }
         meta["language"] = {
-            {"codec", {{"kind", l.codec.kind}, {"input_dim", l.codec.input_dim}, {"latent_dim", l.codec.latent_dim}}},
+            {"codec", std::move(codec)},
             {"levels", l.levels},
             {"text_encoder",
              {{"kind", l.text_encoder.kind},
@@ -394,6 +407,8 @@ json meta_json(const Scene& scene) {
               {"dim", l.text_encoder.dim},
               {"salt", l.text_encoder.salt}}},
         };
+        if (!l.modulation.empty())
+            meta["language"]["modulation"] = {{"k", l.modulation.k}, {"slots", l.modulation.slots}, {"hidden", l.modulation.hidden}};
     }
     meta["metadata"] = scene.metadata;
     return meta;
@@ -463,10 +478,32 @@ Plan make_plan(const Scene& scene) {
     add_array(LANGSVR_TAG_SH, LANGSVR_DTYPE_F32, f.sh);
     add_array(LANGSVR_TAG_FEATURE, LANGSVR_DTYPE_F32, f.feature);
     add_array(LANGSVR_TAG_CONFIDENCE, LANGSVR_DTYPE_F32, f.confidence);
+    // The autoencoder's layers are copied into one flat array per network (they are small).
+    auto add_floats = [&](const char* tag, const std::vector<float>& values) {
+        PlannedSection s;
+        s.tag = tag;
+        s.dtype = LANGSVR_DTYPE_F32;
+        s.owned.assign(reinterpret_cast<const char*>(values.data()), values.size() * sizeof(float));
+        s.count = values.size();
+        s.size = s.owned.size();
+        plan.sections.push_back(std::move(s));
+    };
     if (scene.language) {
-        add_array(LANGSVR_TAG_CODEC_MEAN, LANGSVR_DTYPE_F32, scene.language->codec.mean);
-        add_array(LANGSVR_TAG_CODEC_BASIS, LANGSVR_DTYPE_F32, scene.language->codec.basis);
+        const FeatureCodec& codec = scene.language->codec;
+        if (codec.kind == "autoencoder") {
+            add_floats(LANGSVR_TAG_CODEC_ENCODER, codec.encoder.flat_parameters());
+            add_floats(LANGSVR_TAG_CODEC_DECODER, codec.decoder.flat_parameters());
+        } else {
+            add_array(LANGSVR_TAG_CODEC_MEAN, LANGSVR_DTYPE_F32, codec.mean);
+            add_array(LANGSVR_TAG_CODEC_BASIS, LANGSVR_DTYPE_F32, codec.basis);
+        }
         if (!scene.language->negatives.empty()) add_array(LANGSVR_TAG_NEGATIVES, LANGSVR_DTYPE_F32, scene.language->negatives);
+        if (!scene.language->modulation.empty()) {
+            // Its eight parameter groups one after another, in FeatureModulation::groups() order.
+            std::vector<float> all;
+            for (const std::vector<float>* g : scene.language->modulation.groups()) all.insert(all.end(), g->begin(), g->end());
+            add_floats(LANGSVR_TAG_MODULATION, all);
+        }
     }
     if (!scene.cameras.empty()) add_json(LANGSVR_TAG_CAMERAS, dump_checked(cameras_json(scene), "the cameras"));
 
@@ -719,16 +756,71 @@ Scene decode_scene(const uint8_t* data, size_t size, const std::string& source) 
             l.text_encoder.model = te.string("model");
             l.text_encoder.dim = int(te.integer("dim", 0, std::numeric_limits<int>::max()));
             l.text_encoder.salt = te.unsigned_integer("salt");
-            const LsvrSectionInfo* mean_s = find(LANGSVR_TAG_CODEC_MEAN, LANGSVR_DTYPE_F32, true);
-            const LsvrSectionInfo* basis_s = find(LANGSVR_TAG_CODEC_BASIS, LANGSVR_DTYPE_F32, true);
             const auto in = uint64_t(l.codec.input_dim), lat = uint64_t(l.codec.latent_dim);
-            expect_count(*mean_s, in, 1, fmt::format("{} (codec input_dim)", in));
-            expect_count(*basis_s, lat, in, fmt::format("{} x {} (codec latent_dim x input_dim)", lat, in));
-            copy(mean_s, l.codec.mean);
-            copy(basis_s, l.codec.basis);
+            if (l.codec.kind == "autoencoder") {
+                if (codec.has("activation") && codec.string("activation") != "relu")
+                    fail(source, fmt::format("meta: field 'language.codec.activation' is '{}', this library knows 'relu'",
+                                             codec.string("activation")));
+                // One network: widths from meta (first and last must be the codec's), then its
+                // section's count checked against them before anything is copied.
+                auto network = [&](const char* field, const char* tag, int first, int last) {
+                    const std::vector<int> widths = codec.int_array(field, 1, kMaxCodecDim);
+                    if (widths.size() < 2 || widths.size() > kMaxCodecLayers + 1)
+                        fail(source, fmt::format("meta: field 'language.codec.{}' must list 2..{} widths, it has {}",
+                                                 field, kMaxCodecLayers + 1, widths.size()));
+                    if (widths.front() != first || widths.back() != last)
+                        fail(source, fmt::format("meta: field 'language.codec.{}' runs {} -> {}, expected {} -> {}",
+                                                 field, widths.front(), widths.back(), first, last));
+                    uint64_t params = 0;  // widths <= 2^24, at most 65 of them: no overflow
+                    for (size_t i = 0; i + 1 < widths.size(); ++i)
+                        params += uint64_t(widths[i]) * uint64_t(widths[i + 1]) + uint64_t(widths[i + 1]);
+                    std::string shape;
+                    for (int w : widths) shape += (shape.empty() ? "" : "-") + std::to_string(w);
+                    const LsvrSectionInfo* s = find(tag, LANGSVR_DTYPE_F32, true);
+                    expect_count(*s, params, 1, fmt::format("{} (weights and biases of the layers {} in {})", params,
+                                                            shape, field));
+                    std::vector<float> values;
+                    copy(s, values);
+                    return Mlp::from_flat(widths, values.data());
+                };
+                l.codec.encoder = network("encoder_widths", LANGSVR_TAG_CODEC_ENCODER, int(in), int(lat));
+                l.codec.decoder = network("decoder_widths", LANGSVR_TAG_CODEC_DECODER, int(lat), int(in));
+            } else {
+                const LsvrSectionInfo* mean_s = find(LANGSVR_TAG_CODEC_MEAN, LANGSVR_DTYPE_F32, true);
+                const LsvrSectionInfo* basis_s = find(LANGSVR_TAG_CODEC_BASIS, LANGSVR_DTYPE_F32, true);
+                expect_count(*mean_s, in, 1, fmt::format("{} (codec input_dim)", in));
+                expect_count(*basis_s, lat, in, fmt::format("{} x {} (codec latent_dim x input_dim)", lat, in));
+                copy(mean_s, l.codec.mean);
+                copy(basis_s, l.codec.basis);
+            }
             if (const LsvrSectionInfo* neg_s = find(LANGSVR_TAG_NEGATIVES, LANGSVR_DTYPE_F32, false)) {
                 expect_count(*neg_s, 4, in, fmt::format("4 x {} (canonical negatives x codec input_dim)", in));
                 copy(neg_s, l.negatives);
+            }
+            if (lang.has("modulation")) {
+                const JsonObject m = lang.object("modulation");
+                const int k = int(m.integer("k", 1, kModulationMaxDim)), slots = int(m.integer("slots", 1, kModulationMaxDim));
+                const int hidden = int(m.integer("hidden", 1, kModulationMaxHidden));
+                if (k != l.codec.latent_dim)
+                    fail(source, fmt::format("meta: field 'language.modulation.k' is {}, the codec's latent_dim {}", k, l.codec.latent_dim));
+                l.modulation.init(k, slots, hidden, 0);  // sizes; the values come from the section
+                size_t total = 0;
+                for (const std::vector<float>* g : l.modulation.groups()) total += g->size();
+                const LsvrSectionInfo* s = find(LANGSVR_TAG_MODULATION, LANGSVR_DTYPE_F32, true);
+                expect_count(*s, total, 1, fmt::format("{} (the feature modulation's parameters for k = {}, {} slots, hidden {})", total,
+                                                       k, slots, hidden));
+                std::vector<float> values;
+                copy(s, values);
+                size_t at = 0;
+                for (std::vector<float>* g : l.modulation.groups()) {
+                    std::copy(values.begin() + std::ptrdiff_t(at), values.begin() + std::ptrdiff_t(at + g->size()), g->begin());
+                    at += g->size();
+                }
+                try {
+                    l.modulation.check();
+                } catch (const Error& e) {
+                    fail(source, fmt::format("section '{}': {}", LANGSVR_TAG_MODULATION, e.what()));
+                }
             }
             scene.language = std::move(l);
         }

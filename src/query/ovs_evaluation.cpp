@@ -38,7 +38,7 @@ OvsReport evaluate_ovs(const Scene& scene, const TextEncoder& encoder, const std
             std::vector<ImageF> level_maps;
             for (size_t li = 0; li < lang.levels.size(); ++li) {
                 ImageF map(cam.width, cam.height, 1);
-                latent_relevancy(lang.codec, it->second, fwd.feature.data() + li * size_t(k), pixels, size_t(channels), map.data.data());
+                language_relevancy(lang, it->second, fwd.feature.data() + li * size_t(k), pixels, size_t(channels), map.data.data());
                 level_maps.push_back(std::move(map));
             }
             const QueryEvaluation e = evaluate_query(level_maps, c.mask, c.boxes);

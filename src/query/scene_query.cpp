@@ -144,8 +144,51 @@ QueryEmbeddings embed_vector(const SceneLanguage& language, const float* embeddi
     return e;
 }
 
+namespace {
+
+/// Relevancy of latents through a nonlinear codec (the autoencoder): blocks of latents are
+/// decoded with FeatureCodec::decode_batch (matrix-matrix products) into a per-thread buffer,
+/// then scored by query::relevancy itself, so the result is exactly decoding followed by
+/// relevancy. A block is no larger than relevancy's own task size (256), so that call runs on
+/// the calling thread instead of starting threads of its own.
+void decoded_relevancy(const FeatureCodec& codec, const QueryEmbeddings& e, const float* z, size_t count, size_t stride,
+                       float* out) {
+    constexpr size_t kBlock = 256;
+    const size_t D = size_t(codec.input_dim);
+    const int num_neg = e.num_negatives();
+    const size_t blocks = (count + kBlock - 1) / kBlock;
+    std::vector<std::vector<float>> buffers(static_cast<size_t>(num_threads()));
+    parallel_for(blocks, [&](size_t b, int t) {
+        std::vector<float>& x = buffers[size_t(t)];
+        x.resize(kBlock * D);
+        const size_t i0 = b * kBlock, n = std::min(kBlock, count - i0);
+        codec.decode_batch(z + i0 * stride, n, stride, x.data());
+        if (num_neg > 0) {
+            relevancy(x.data(), n, codec.input_dim, e.query.data(), e.negatives.data(), num_neg, out + i0);
+            return;
+        }
+        for (size_t i = 0; i < n; ++i) {  // no negatives: sigmoid(10 s_q), as the linear path
+            const float* phi = x.data() + i * D;
+            double norm2 = 0, sq = 0;
+            for (size_t d = 0; d < D; ++d) {
+                norm2 += double(phi[d]) * phi[d];
+                sq += double(phi[d]) * e.query[d];
+            }
+            out[i0 + i] = float(sigmoid(10.0 * (norm2 > 0 ? sq / std::sqrt(norm2) : 0.0)));
+        }
+    });
+}
+
+}  // namespace
+
 void latent_relevancy(const FeatureCodec& codec, const QueryEmbeddings& e, const float* z, size_t count, size_t stride,
                       float* out) {
+    if (codec.kind == "autoencoder") {
+        if (e.dim != codec.input_dim || e.query.size() != size_t(codec.input_dim))
+            throw Error(Status::invalid_argument, fmt::format("query embedding is {}-d, the codec decodes to {}-d",
+                                                              e.query.size(), codec.input_dim));
+        return decoded_relevancy(codec, e, z, count, stride, out);
+    }
     const LinearProjection p = project(codec, e);
     parallel_for(count, [&](size_t i, int) {
         const float* zi = z + i * stride;
@@ -198,7 +241,7 @@ SceneQueryResult query_scene(const Scene& scene, const QueryEmbeddings& e, const
         std::vector<float> scores(levels);
         for (int li = 0; li < levels; ++li) {
             ImageF map(cam.width, cam.height, 1);
-            latent_relevancy(lang.codec, e, fwd.feature.data() + size_t(li) * k, pixels, size_t(channels), map.data.data());
+            language_relevancy(lang, e, fwd.feature.data() + size_t(li) * k, pixels, size_t(channels), map.data.data());
             r.level_maps.push_back(std::move(map));
         }
         std::vector<Segmentation> seg;
@@ -226,7 +269,7 @@ SceneQueryResult query_scene(const Scene& scene, const QueryEmbeddings& e, const
     std::vector<float> level_relevancy(n);
     for (int li = 0; li < levels; ++li) {
         if (options.camera && li != chosen) continue;
-        latent_relevancy(lang.codec, e, vs.fields.feature.data() + size_t(li) * k, n, size_t(channels), level_relevancy.data());
+        language_relevancy(lang, e, vs.fields.feature.data() + size_t(li) * k, n, size_t(channels), level_relevancy.data());
         for (size_t v = 0; v < n; ++v) r.voxel_relevancy[v] = std::max(r.voxel_relevancy[v], level_relevancy[v]);
     }
     const raster::RenderSettings settings = render_settings_for(vs);

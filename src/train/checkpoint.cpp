@@ -17,7 +17,7 @@ namespace {
 
 constexpr char kMagic[9] = "LSVRCKPT";
 constexpr char kTrailer[9] = "LSVREND!";
-constexpr uint32_t kVersion = 2;  // 2: Adam states of the feature and confidence fields
+constexpr uint32_t kVersion = 3;  // 2: Adam states of the feature and confidence fields; 3: feature modulation
 
 /// Identifies the dataset and the options that shape the run, so a checkpoint is never
 /// resumed against other data.
@@ -152,6 +152,14 @@ void Trainer::save_checkpoint(const std::string& path) const {
     put_adam(w, m_state.shs);
     put_adam(w, m_state.feature);
     put_adam(w, m_state.confidence);
+    // The feature modulation's parameters and Adam states (the codec is refitted on load: it is
+    // a deterministic function of the dataset and options).
+    const bool modulated = m_language && !m_language->modulation.empty();
+    w.put<uint8_t>(modulated ? 1 : 0);
+    if (modulated) {
+        for (const std::vector<float>* g : m_language->modulation.groups()) w.put_vector(*g);
+        for (const optim::AdamState& a : m_state.modulation) put_adam(w, a);
+    }
     w.put_vector(m_state.priority);
     w.put<double>(m_state.elapsed_seconds);
     for (int i = 0; i < 8; ++i) w.put<char>(kTrailer[i]);
@@ -173,6 +181,20 @@ void Trainer::load_checkpoint(const std::string& path) {
     st.shs = get_adam(r);
     st.feature = get_adam(r);
     st.confidence = get_adam(r);
+    const bool modulated = r.get<uint8_t>("modulation flag") != 0;
+    const bool expect_modulation = m_language && !m_language->modulation.empty();
+    if (modulated != expect_modulation)
+        throw Error(Status::format_error, path + ": checkpoint and training options disagree about the feature modulation");
+    FeatureModulation modulation;
+    if (modulated) {
+        modulation = m_language->modulation;
+        for (std::vector<float>* g : modulation.groups()) {
+            std::vector<float> v = r.get_vector<float>("modulation parameters");
+            if (v.size() != g->size()) throw Error(Status::format_error, path + ": feature modulation parameters have the wrong size");
+            *g = std::move(v);
+        }
+        for (int i = 0; i < FeatureModulation::kNumGroups; ++i) st.modulation.push_back(get_adam(r));
+    }
     st.priority = r.get_vector<double>("priority");
     st.elapsed_seconds = r.get<double>("elapsed");
     char trailer[8];
@@ -185,6 +207,7 @@ void Trainer::load_checkpoint(const std::string& path) {
         if (v >= m_dataset.train.size()) throw Error(Status::format_error, path + ": view order out of range");
     m_scene = std::move(s);
     m_state = std::move(st);
+    if (modulated) m_language->modulation = std::move(modulation);
 }
 
 }  // namespace langsvr

@@ -7,6 +7,8 @@
 #include <chrono>
 #include <ctime>
 #include <cmath>
+#include <cstdlib>
+#include <limits>
 #include <numeric>
 #include <random>
 
@@ -41,8 +43,27 @@ void validate_options(const TrainOptions& o) {
     if (!(o.subdivide_fraction >= 0 && o.subdivide_fraction <= 1)) bad("subdivide_fraction must be in [0, 1]");
     if (o.max_voxels < 1 || o.max_voxels >= (size_t(1) << 29)) bad("max_voxels must be in [1, 2^29)");
     if (o.feature_dim < 0 || o.feature_dim > 512) bad(fmt::format("feature_dim {} out of range 0..512", o.feature_dim));
-    for (double lr : {o.lr_density, o.lr_sh0, o.lr_shs, o.lr_feature, o.lr_confidence})
+    for (double lr : {o.lr_density, o.lr_sh0, o.lr_shs, o.lr_feature, o.lr_confidence, o.lr_modulation})
         if (!(lr >= 0) || !std::isfinite(lr)) bad("learning rates must be finite and >= 0");
+    if (o.codec != "pca" && o.codec != "autoencoder") bad(fmt::format("codec '{}' must be pca or autoencoder", o.codec));
+}
+
+/// "256,128" -> {256, 128}: the autoencoder's hidden widths (option codec_hidden; may be empty).
+std::vector<int> parse_hidden_widths(const std::string& text) {
+    std::vector<int> widths;
+    size_t pos = 0;
+    while (pos < text.size()) {
+        const size_t comma = std::min(text.find(',', pos), text.size());
+        const std::string item = text.substr(pos, comma - pos);
+        char* end = nullptr;
+        const long w = std::strtol(item.c_str(), &end, 10);
+        if (item.empty() || *end || w < 1 || w > 65536)
+            throw Error(Status::invalid_argument,
+                        fmt::format("training options: codec_hidden '{}' must list widths 1..65536, comma separated", text));
+        widths.push_back(int(w));
+        pos = comma + 1;
+    }
+    return widths;
 }
 
 /// "s,m,l" -> {1, 2, 3} in the given order, no repeats.
@@ -113,11 +134,53 @@ void Trainer::setup_language() {
     std::vector<float> rows;
     rows.reserve(total_rows * dim);
     for (const View& v : m_dataset.train) rows.insert(rows.end(), v.language->rows.begin(), v.language->rows.end());
-    SceneLanguage lang;
-    lang.codec = fit_pca_codec(rows.data(), total_rows, dim, m_options.feature_dim);
-    if (lang.codec.latent_dim != m_options.feature_dim)
+    if (m_options.feature_dim > dim)
         throw Error(Status::invalid_argument, fmt::format("{}: feature_dim {} exceeds the {}-d language features",
                                                          m_dataset.source, m_options.feature_dim, dim));
+    SceneLanguage lang;
+    CodecFitReport fit;
+    fit.kind = m_options.codec;
+    const auto fit_start = Clock::now();
+    if (m_options.codec == "autoencoder") {
+        AutoencoderOptions ao;
+        ao.encoder_hidden = parse_hidden_widths(m_options.codec_hidden);
+        ao.decoder_hidden.assign(ao.encoder_hidden.rbegin(), ao.encoder_hidden.rend());
+        ao.max_steps = m_options.codec_max_steps;
+        ao.epochs = m_options.codec_epochs;
+        ao.batch_size = m_options.codec_batch_size;
+        ao.learning_rate = m_options.codec_lr;
+        ao.heldout_fraction = m_options.codec_heldout_fraction;
+        ao.seed = m_options.seed;
+        AutoencoderResult r = train_autoencoder(rows.data(), total_rows, dim, m_options.feature_dim, ao);
+        fit.rows = r.train_rows;
+        fit.heldout_rows = r.heldout_rows;
+        fit.steps = r.steps;
+        fit.train_cosine = r.train_cosine;
+        fit.heldout_cosine = r.heldout_cosine;
+        lang.codec = autoencoder_codec(std::move(r.encoder), std::move(r.decoder));
+    } else {
+        lang.codec = fit_pca_codec(rows.data(), total_rows, dim, m_options.feature_dim);
+        // The same figure for PCA (in-sample: it is fitted on every row): mean cosine of row and
+        // decode(encode(row)) over at most 16384 evenly spaced rows.
+        const size_t used = std::min<size_t>(total_rows, 16384);
+        std::vector<float> z(lang.codec.latent_dim), x(dim);
+        double sum = 0;
+        for (size_t j = 0; j < used; ++j) {
+            const float* row = rows.data() + (j * total_rows / used) * size_t(dim);
+            lang.codec.encode(row, z.data());
+            lang.codec.decode(z.data(), x.data());
+            double xy = 0, xx = 0;
+            for (int c = 0; c < dim; ++c) {
+                xy += double(row[c]) * x[c];
+                xx += double(row[c]) * row[c];
+            }
+            sum += xx > 0 ? xy / std::sqrt(xx) : 0.0;  // x is unit (or zero)
+        }
+        fit.rows = total_rows;
+        fit.train_cosine = sum / double(used);
+        fit.heldout_cosine = std::numeric_limits<double>::quiet_NaN();
+    }
+    fit.seconds = std::chrono::duration<double>(Clock::now() - fit_start).count();
     lang.levels = levels;
     lang.text_encoder = m_dataset.text_encoder;
     // Store the canonical negatives when the dataset's encoder is at hand (built in, or a CLIP
@@ -134,12 +197,23 @@ void Trainer::setup_language() {
     for (size_t i = 0; i < m_dataset.train.size(); ++i) {
         const LanguageFeatures& f = *m_dataset.train[i].language;
         m_view_latents[i].resize(size_t(f.num_rows) * k);
-        for (int r = 0; r < f.num_rows; ++r) lang.codec.encode(f.rows.data() + size_t(r) * dim, m_view_latents[i].data() + size_t(r) * k);
+        lang.codec.encode_batch(f.rows.data(), size_t(f.num_rows), size_t(dim), m_view_latents[i].data());
+    }
+    if (m_options.modulation) {
+        if (levels.size() != 1)
+            throw Error(Status::invalid_argument,
+                        fmt::format("training options: feature modulation works on one language level, language_levels is '{}' (set "
+                                    "modulation=false to distil several)",
+                                    m_options.language_levels));
+        lang.modulation.init(k, kModulationSlots, kModulationHidden, m_options.seed);
+        m_modulation_grad.zeros_like(lang.modulation);
+        m_state.modulation.assign(FeatureModulation::kNumGroups, {});
     }
     m_language = std::move(lang);
+    m_codec_fit = std::move(fit);
 }
 
-double Trainer::language_loss(size_t view_index, const raster::RenderResult<float>& fwd, std::vector<float>& dL_dfeature,
+double Trainer::language_loss(size_t view_index, const float* feature, const float* confidence, std::vector<float>& dL_dfeature,
                               std::vector<float>& dL_dconfidence) {
     const View& view = m_dataset.train[view_index];
     const LanguageFeatures& f = *view.language;
@@ -157,11 +231,11 @@ double Trainer::language_loss(size_t view_index, const raster::RenderResult<floa
             const int32_t row = index.data[p];
             valid[p] = row >= 0 && row < f.num_rows;
             if (valid[p]) std::copy_n(latents.data() + size_t(row) * k, k, target.data() + p * k);
-            std::copy_n(fwd.feature.data() + p * channels + li * k, k, block.data() + p * k);
+            std::copy_n(feature + p * channels + li * k, k, block.data() + p * k);
         }
         std::fill(block_grad.begin(), block_grad.end(), 0.0f);
         const loss::LanguageLossValues v =
-            loss::language_distillation_loss(block.data(), fwd.confidence.data(), target.data(), valid.data(), pixels, k,
+            loss::language_distillation_loss(block.data(), confidence, target.data(), valid.data(), pixels, k,
                                              m_options.lambda_feature, m_options.lambda_confidence, block_grad.data(),
                                              dL_dconfidence.data());
         total += m_options.lambda_feature * v.feature + m_options.lambda_confidence * v.confidence;
@@ -242,12 +316,26 @@ bool Trainer::step(TrainProgress* progress) {
 
     // Photometric loss and its gradient.
     const int W = view.camera.width, H = view.camera.height;
+    const size_t pixels = size_t(W) * H;
     const std::vector<float> target = to_float_rgb(view.image);
+    // With feature modulation the image loss sees m_m and the language loss m_f (LangSVR);
+    // otherwise both see the rasterizer's outputs directly.
+    const bool modulate = use_language && !m_language->modulation.empty();
+    std::vector<float> m_f, m_m;
+    const float* image = fwd.rgb.data();
+    const float* features = use_language ? fwd.feature.data() : nullptr;
+    if (modulate) {
+        m_f.resize(pixels * size_t(m_language->modulation.k));
+        m_m.resize(pixels * 3);
+        m_language->modulation.forward(fwd.feature.data(), fwd.rgb.data(), W, H, m_modulation_ws, m_f.data(), m_m.data());
+        image = m_m.data();
+        features = m_f.data();
+    }
     std::vector<float> dL_drgb(fwd.rgb.size(), 0.0f);
-    const double mse = loss::mse(fwd.rgb.data(), target.data(), W, H, 3, dL_drgb.data(), 1.0);
+    const double mse = loss::mse(image, target.data(), W, H, 3, dL_drgb.data(), 1.0);
     double total = mse;
     if (m_options.lambda_ssim > 0 && W >= 11 && H >= 11)
-        total += m_options.lambda_ssim * loss::ssim_loss(fwd.rgb.data(), target.data(), W, H, 3, dL_drgb.data(), m_options.lambda_ssim);
+        total += m_options.lambda_ssim * loss::ssim_loss(image, target.data(), W, H, 3, dL_drgb.data(), m_options.lambda_ssim);
     std::vector<float> dL_dT;
     if (m_options.lambda_t_concentrate > 0 || m_options.lambda_t_inside > 0) {
         dL_dT.assign(fwd.transmittance.size(), 0.0f);
@@ -272,7 +360,16 @@ bool Trainer::step(TrainProgress* progress) {
     }
 
     std::vector<float> dL_dfeature, dL_dconfidence;
-    if (use_language) total += language_loss(view_index, fwd, dL_dfeature, dL_dconfidence);
+    if (use_language) total += language_loss(view_index, features, fwd.confidence.data(), dL_dfeature, dL_dconfidence);
+    if (modulate) {
+        // Back through the module: dL/dm_m and dL/dm_f become dL/dm_i and dL/dm_r for the rasterizer.
+        std::vector<float> dL_dm_r(fwd.feature.size(), 0.0f), dL_dm_i(fwd.rgb.size(), 0.0f);
+        m_modulation_grad.set_zero();
+        m_language->modulation.backward(m_modulation_ws, dL_drgb.data(), dL_dfeature.data(), dL_dm_r.data(), dL_dm_i.data(),
+                                        m_modulation_grad);
+        dL_drgb = std::move(dL_dm_i);
+        dL_dfeature = std::move(dL_dm_r);
+    }
 
     // Gradient buffers live across iterations: fresh allocations of this size (N x 48 floats of
     // SH) cost more in page faults than the zeroing itself.
@@ -315,6 +412,12 @@ bool Trainer::step(TrainProgress* progress) {
         optim::adam_step(m_scene.fields.feature, m_grad_feature, m_state.feature, adam);
         adam.lr = m_options.lr_confidence * lr_scale;
         optim::adam_step(m_scene.fields.confidence, m_grad_confidence, m_state.confidence, adam);
+    }
+    if (modulate) {
+        adam.lr = m_options.lr_modulation * lr_scale;
+        const auto params = m_language->modulation.groups();
+        const auto grads_m = m_modulation_grad.groups();
+        for (int g = 0; g < FeatureModulation::kNumGroups; ++g) optim::adam_step(*params[size_t(g)], *grads_m[size_t(g)], m_state.modulation[size_t(g)], adam);
     }
 
     TrainProgress local;

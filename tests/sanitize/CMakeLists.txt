@@ -13,7 +13,8 @@ file(GLOB grid_sources ${src}/grid/*.cpp)
 add_executable(test_lsvr_sanitized
   ${CMAKE_SOURCE_DIR}/tests/unit/io/test_lsvr_file.cpp
   ${CMAKE_SOURCE_DIR}/tests/support/test_main.cpp ${CMAKE_SOURCE_DIR}/tests/support/test_support.cpp
-  ${src}/io/lsvr_file.cpp ${src}/scene.cpp ${src}/language/feature_codec.cpp ${src}/core/camera.cpp
+  ${src}/io/lsvr_file.cpp ${src}/scene.cpp ${src}/language/feature_codec.cpp ${src}/language/autoencoder.cpp
+  ${src}/language/dense_kernels.cpp ${src}/language/feature_modulation.cpp ${src}/optim/adam.cpp ${src}/core/camera.cpp
   ${src}/util/checksum.cpp ${src}/util/files.cpp ${src}/util/parallel.cpp ${grid_sources})
 target_include_directories(test_lsvr_sanitized PRIVATE ${CMAKE_SOURCE_DIR}/include ${CMAKE_BINARY_DIR}/include
                            ${CMAKE_SOURCE_DIR}/tests/support ${src})

@@ -74,6 +74,12 @@ struct SceneQueryResult {
 void latent_relevancy(const FeatureCodec& codec, const QueryEmbeddings& embeddings, const float* z, size_t count,
                       size_t stride, float* out);
 
+/// Relevancy of a scene's stored or rendered latents (one level's block, `stride` floats apart):
+/// through its feature modulation's embedding when it has one (m_f = softmax(z E1) E2), then
+/// latent_relevancy through the codec. Every query path of the library goes through here.
+void language_relevancy(const SceneLanguage& language, const QueryEmbeddings& embeddings, const float* z, size_t count,
+                        size_t stride, float* out);
+
 /// Answers a query over the scene. Throws Error(invalid_argument) if the scene has no language
 /// model or the embedding width differs from the codec's.
 SceneQueryResult query_scene(const Scene& scene, const QueryEmbeddings& embeddings, const SceneQueryOptions& options);

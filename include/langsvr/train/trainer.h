@@ -47,6 +47,25 @@ struct TrainOptions {
     double lambda_confidence = 1.0;     ///< weight of L_c
     double lr_feature = 0.01;
     double lr_confidence = 0.01;
+    /// LangSVR's feature modulation (language/feature_modulation.h) with language on: the image
+    /// loss sees m_m = alpha * m_i + beta from a small conv net over (m_f, m_i), and L_f sees
+    /// m_f = softmax(m_r E1) E2 instead of the rendered latent m_r. Needs a single language level.
+    /// Off by default: at these settings it slows the language fit (docs/language.md).
+    bool modulation = false;
+    double lr_modulation = 0.01;  ///< Adam rate of all its parameter groups
+    /// The 512 -> k feature codec fitted to the training rows before the scene
+    /// (docs/language.md): "pca" (uncentred PCA) or "autoencoder" (language/autoencoder.h:
+    /// six linear layers each way, trained with Adam; seeded by `seed`).
+    std::string codec = "pca";
+    /// Autoencoder only: the encoder's hidden widths between 512 and k (the decoder mirrors them),
+    /// the cap on Adam steps and the epochs, batch size, learning rate and held-out share of rows
+    /// (AutoencoderOptions).
+    std::string codec_hidden = "256,256,128,128,64";
+    int codec_max_steps = 600;
+    int codec_epochs = 100;
+    int codec_batch_size = 256;
+    double codec_lr = 1e-3;
+    double codec_heldout_fraction = 0.1;
     /// CLIP text model file (docs/clip.md) for datasets whose features are CLIP's: the scene then
     /// stores the canonical negatives, so it answers queries by embedding without the model.
     std::string clip_model_path;
@@ -103,6 +122,7 @@ struct TrainState {
     std::vector<uint32_t> view_order;   ///< current epoch's permutation
     uint64_t rng_state = 0;
     optim::AdamState density, sh0, shs, feature, confidence;
+    std::vector<optim::AdamState> modulation;  ///< one per FeatureModulation group, or empty
     std::vector<double> priority;       ///< [N] accumulated subdivision priority
     double elapsed_seconds = 0;
 };
@@ -126,6 +146,8 @@ public:
     /// The language model being trained (codec fitted to the training rows, levels, text
     /// encoder), or nothing for an RGB-only run.
     const std::optional<SceneLanguage>& language() const { return m_language; }
+    /// How the codec fit went (kind, rows, seconds, reconstruction cosines); nullopt without language.
+    const std::optional<CodecFitReport>& codec_fit() const { return m_codec_fit; }
     /// The scene with its language model, the dataset's cameras and metadata (source, training
     /// options, iterations done, library version, creation time), ready for write_scene_file.
     Scene export_scene() const;
@@ -141,7 +163,8 @@ private:
     int scaled(double iterations_in_20k) const;
     void setup_language();
     /// Adds the language terms of one view to the loss; returns their weighted sum.
-    double language_loss(size_t view_index, const raster::RenderResult<float>& fwd, std::vector<float>& dL_dfeature,
+    /// `feature` is [pixels, levels x k]: the rendered latents, or m_f with modulation.
+    double language_loss(size_t view_index, const float* feature, const float* confidence, std::vector<float>& dL_dfeature,
                          std::vector<float>& dL_dconfidence);
     void adapt_structure(TrainProgress* progress);
     uint32_t next_view();
@@ -153,6 +176,9 @@ private:
     std::vector<Camera> m_train_cameras;
     std::vector<float> m_grad_density, m_grad_sh, m_grad_feature, m_grad_confidence;  ///< reused every step
     std::optional<SceneLanguage> m_language;
+    std::optional<CodecFitReport> m_codec_fit;
+    FeatureModulation m_modulation_grad;           ///< gradients, same shape as m_language->modulation
+    FeatureModulation::Workspace m_modulation_ws;  ///< reused every step
     /// Per training view: its feature rows encoded to the latent, [rows, k].
     std::vector<std::vector<float>> m_view_latents;
 };

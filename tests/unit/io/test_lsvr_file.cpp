@@ -195,6 +195,10 @@ void check_same_scene(const Scene& a, const Scene& b) {
         CHECK(la.codec.latent_dim == lb.codec.latent_dim);
         check_same_bytes(la.codec.mean, lb.codec.mean, "codec.mean");
         check_same_bytes(la.codec.basis, lb.codec.basis, "codec.basis");
+        CHECK(la.codec.encoder.widths() == lb.codec.encoder.widths());
+        CHECK(la.codec.decoder.widths() == lb.codec.decoder.widths());
+        check_same_bytes(la.codec.encoder.flat_parameters(), lb.codec.encoder.flat_parameters(), "codec.encoder");
+        check_same_bytes(la.codec.decoder.flat_parameters(), lb.codec.decoder.flat_parameters(), "codec.decoder");
         CHECK(la.levels == lb.levels);
         CHECK(la.text_encoder.kind == lb.text_encoder.kind);
         CHECK(la.text_encoder.model == lb.text_encoder.model);
@@ -777,8 +781,10 @@ TEST_CASE("lsvr malformed: structural and semantic problems are refused and name
         check_refused(with_meta([](json& m) { m["language"]["levels"] = {1, 4}; }), "language.levels");
         check_refused(with_meta([](json& m) { m["language"]["codec"]["input_dim"] = 9; }),
                       "section 'codec.mean' holds 8 values");
+        check_refused(with_meta([](json& m) { m["language"]["codec"]["kind"] = "mystery"; }), "unknown kind 'mystery'");
+        // A PCA file relabelled: the autoencoder's widths are missing.
         check_refused(with_meta([](json& m) { m["language"]["codec"]["kind"] = "autoencoder"; }),
-                      "unknown kind 'autoencoder'");
+                      "field 'language.codec.encoder_widths' is missing");
         check_refused(with_meta([](json& m) { m["language"]["levels"] = {1}; }), "feature_dim");
         check_refused(with_meta([](json& m) { m["language"]["text_encoder"].erase("salt"); }),
                       "language.text_encoder.salt");
@@ -992,6 +998,104 @@ TEST_CASE("lsvr scene invariants: fields, codec and levels must agree") {
     bad = s;
     bad.language.reset();
     CHECK_NOTHROW(bad.check_invariants());
+}
+
+/// tiny_scene() with an autoencoder codec 4 -> 5 -> 3 -> 2 -> 3 -> 5 -> 4 (biases too), from raw bits.
+Scene tiny_autoencoder_scene() {
+    Scene s = tiny_scene();
+    std::mt19937_64 rng(77);
+    auto net = [&](const std::vector<int>& widths) {
+        size_t n = 0;
+        for (size_t l = 0; l + 1 < widths.size(); ++l) n += size_t(widths[l]) * widths[l + 1] + widths[l + 1];
+        std::vector<float> p(n);
+        for (float& v : p) v = float(uniform(rng, -1, 1));
+        return Mlp::from_flat(widths, p.data());
+    };
+    s.language->codec = autoencoder_codec(net({4, 5, 3, 2}), net({2, 3, 5, 4}));
+    return s;
+}
+
+TEST_CASE("lsvr autoencoder codec: bit-exact round trip; damaged or inconsistent decoder sections are refused") {
+    const Scene scene = tiny_autoencoder_scene();
+    const std::vector<uint8_t> f = encode_scene(scene);
+    const Scene back = decode(f);
+    check_same_scene(scene, back);
+    CHECK(back.language->codec.kind == "autoencoder");
+    CHECK(back.language->codec.mean.empty());
+    CHECK(encode_scene(back) == f);
+    // The decoded scene decodes latents exactly as the original.
+    const std::vector<float> z = {0.3f, -0.7f};
+    std::vector<float> x0(4), x1(4);
+    scene.language->codec.decode(z.data(), x0.data());
+    back.language->codec.decode(z.data(), x1.data());
+    CHECK(x0 == x1);
+
+    TempDir dir;
+    const std::string path = dir.file("ae.lsvr");
+    write_scene_file(path, scene);
+    check_same_scene(scene, read_scene_file(path));
+    std::vector<std::string> tags;
+    for (const LsvrSectionInfo& sec : list_sections(path)) tags.push_back(sec.tag);
+    CHECK(tags == std::vector<std::string>{"meta", "grid.paths", "grid.levels", "density", "sh", "feature", "confidence",
+                                           "codec.encoder", "codec.decoder", "cameras"});
+    const FileParts parts = split_file(f);
+    const json meta = FileParts(parts).meta();
+    CHECK(meta["language"]["codec"] == json({{"kind", "autoencoder"},
+                                             {"input_dim", 4},
+                                             {"latent_dim", 2},
+                                             {"activation", "relu"},
+                                             {"encoder_widths", {4, 5, 3, 2}},
+                                             {"decoder_widths", {2, 3, 5, 4}}}));
+    CHECK(FileParts(parts).find("codec.decoder")->count == 2u * 3 + 3 + 3 * 5 + 5 + 5 * 4 + 4);  // 53
+    CHECK(FileParts(parts).find("codec.encoder")->count == 4u * 5 + 5 + 5 * 3 + 3 + 3 * 2 + 2);  // 51
+
+    auto with = [&](const std::function<void(FileParts&)>& edit) {
+        FileParts fp = parts;
+        edit(fp);
+        return assemble(fp);
+    };
+    auto with_codec = [&](const std::function<void(json&)>& edit) {
+        return with([&](FileParts& fp) {
+            json m = fp.meta();
+            edit(m["language"]["codec"]);
+            fp.set_json("meta", m);
+        });
+    };
+    // A flipped byte in the decoder weights.
+    for (uint32_t i = 0; i < header_of(f).section_count; ++i) {
+        const LangsvrSectionEntry e = entry_of(f, i);
+        if (std::string(e.tag) != "codec.decoder") continue;
+        std::vector<uint8_t> bad = f;
+        bad[e.offset + e.size / 2] ^= 0x04;
+        check_refused(bad, "section 'codec.decoder' is corrupt (checksum mismatch)");
+    }
+    check_refused(with([](FileParts& fp) { fp.remove("codec.decoder"); }), "required section 'codec.decoder' is missing");
+    check_refused(with([](FileParts& fp) { fp.remove("codec.encoder"); }), "required section 'codec.encoder' is missing");
+    check_refused(with([](FileParts& fp) { fp.find("codec.decoder")->dtype = LANGSVR_DTYPE_U32; }),
+                  "section 'codec.decoder' has dtype u32, expected f32");
+    check_refused(with([](FileParts& fp) {
+                      Part* p = fp.find("codec.decoder");
+                      p->bytes.resize(p->bytes.size() - 4);
+                      p->count -= 1;
+                  }),
+                  "section 'codec.decoder' holds 52 values, expected 53 (weights and biases of the layers 2-3-5-4 in decoder_widths)");
+    check_refused(with_codec([](json& c) { c["decoder_widths"] = {2, 3, 6, 4}; }), "section 'codec.decoder' holds 53 values, expected 61");
+    check_refused(with_codec([](json& c) { c["decoder_widths"] = {3, 5, 4}; }),
+                  "field 'language.codec.decoder_widths' runs 3 -> 4, expected 2 -> 4");
+    check_refused(with_codec([](json& c) { c["decoder_widths"] = {2}; }), "must list 2..65 widths, it has 1");
+    check_refused(with_codec([](json& c) { c["decoder_widths"] = {2, 0, 4}; }), "language.codec.decoder_widths");
+    check_refused(with_codec([](json& c) { c["decoder_widths"] = "2-3-5-4"; }), "language.codec.decoder_widths");
+    check_refused(with_codec([](json& c) { c.erase("encoder_widths"); }), "field 'language.codec.encoder_widths' is missing");
+    check_refused(with_codec([](json& c) { c["activation"] = "tanh"; }), "'language.codec.activation' is 'tanh'");
+    check_refused(with_codec([](json& c) { c["latent_dim"] = 3; }), "runs 4 -> 2, expected 4 -> 3");
+    // A non-finite weight behind a valid checksum: the codec check names it.
+    check_refused(with([](FileParts& fp) {
+                      const float nan = std::numeric_limits<float>::quiet_NaN();
+                      std::memcpy(fp.find("codec.decoder")->bytes.data() + 4 * 4, &nan, 4);  // a weight of layer 0
+                  }),
+                  "decoder: layer 0 has a weight that is not finite");
+    // An autoencoder file does not need the PCA sections, nor a PCA file the autoencoder's.
+    check_refused(with_codec([](json& c) { c["kind"] = "pca"; }), "required section 'codec.mean' is missing");
 }
 
 TEST_CASE("lsvr fixture: the committed 1.0 file still decodes and re-encodes byte for byte") {
