@@ -45,6 +45,8 @@ void validate_options(const TrainOptions& o) {
     if (o.feature_dim < 0 || o.feature_dim > 512) bad(fmt::format("feature_dim {} out of range 0..512", o.feature_dim));
     for (double lr : {o.lr_density, o.lr_sh0, o.lr_shs, o.lr_feature, o.lr_confidence, o.lr_modulation})
         if (!(lr >= 0) || !std::isfinite(lr)) bad("learning rates must be finite and >= 0");
+    if (o.depth_patch < 0 || o.depth_patch == 1) bad(fmt::format("depth_patch {} must be 0 (whole image) or at least 2", o.depth_patch));
+    if (!(o.lambda_pattern >= 0) || !std::isfinite(o.lambda_pattern)) bad("lambda_pattern must be finite and >= 0");
     if (o.codec != "pca" && o.codec != "autoencoder") bad(fmt::format("codec '{}' must be pca or autoencoder", o.codec));
 }
 
@@ -354,13 +356,23 @@ bool Trainer::step(TrainProgress* progress) {
         std::vector<unsigned char> valid(fwd.depth.size());
         for (size_t p = 0; p < valid.size(); ++p) valid[p] = view.depth_prior.data[p] > 0;
         dL_ddepth.assign(fwd.depth.size(), 0.0f);
-        total += m_options.lambda_depth_prior *
-                 loss::depth_correlation_loss(fwd.depth.data(), view.depth_prior.data.data(), valid.data(), valid.size(),
-                                              dL_ddepth.data(), m_options.lambda_depth_prior);
+        const double l = m_options.lambda_depth_prior;
+        total += l * (m_options.depth_patch > 0
+                          ? loss::patch_depth_correlation_loss(fwd.depth.data(), view.depth_prior.data.data(), valid.data(), W, H,
+                                                               m_options.depth_patch, dL_ddepth.data(), l)
+                          : loss::depth_correlation_loss(fwd.depth.data(), view.depth_prior.data.data(), valid.data(), valid.size(),
+                                                         dL_ddepth.data(), l));
     }
 
     std::vector<float> dL_dfeature, dL_dconfidence;
     if (use_language) total += language_loss(view_index, features, fwd.confidence.data(), dL_dfeature, dL_dconfidence);
+    const ImageF& geometry = view.geometry_features;
+    if (use_language && m_options.lambda_pattern > 0 && geometry.width == W && geometry.height == H && geometry.channels > 0) {
+        // L_p on the map L_f sees (m_f with modulation), so its gradient takes the same way back.
+        const int channels = modulate ? m_language->modulation.k : m_scene.fields.feature_dim;
+        total += m_options.lambda_pattern * loss::pattern_consistency_loss(features, channels, geometry.data.data(), geometry.channels,
+                                                                            nullptr, W, H, dL_dfeature.data(), m_options.lambda_pattern);
+    }
     if (modulate) {
         // Back through the module: dL/dm_m and dL/dm_f become dL/dm_i and dL/dm_r for the rasterizer.
         std::vector<float> dL_dm_r(fwd.feature.size(), 0.0f), dL_dm_i(fwd.rgb.size(), 0.0f);

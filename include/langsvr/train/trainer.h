@@ -87,6 +87,13 @@ struct TrainOptions {
     /// Weight of the depth-correlation loss 1 - Pearson(rendered depth, prior) on views that carry
     /// a depth prior (LangSVR's L_d uses 0.01); 0 turns it off.
     double lambda_depth_prior = 0;
+    /// > 0: the depth correlation is computed per depth_patch x depth_patch tile and averaged
+    /// (loss::patch_depth_correlation_loss); 0: over the whole image.
+    int depth_patch = 0;
+    /// Weight of the pattern-consistency loss L_p (LangSVR uses 1) on views that carry geometry
+    /// features: the neighbour similarities of the language features (m_f with modulation) are
+    /// pulled towards those of the geometry features (loss::pattern_consistency_loss). 0: off.
+    double lambda_pattern = 0;
     // Adaptive structure
     int adapt_every = 1000;        ///< in the 20k schedule; scaled
     double prune_until = 0.9;      ///< fraction of the run

@@ -118,3 +118,31 @@ TEST_CASE("modulation training: several language levels are refused with a clear
     o.language_levels = "s,m";
     CHECK_THROWS_WITH_AS(Trainer(tiny_scene().dataset, o), doctest::Contains("feature modulation works on one language level"), Error);
 }
+
+TEST_CASE("geometric distillation in training: L_p and the patch-wise L_d add to the loss and move the fields") {
+    synth::SynthOptions so = tiny_synth_options(1, 48, 48);
+    so.geometry_feature_dim = 6;
+    const synth::SynthScene s = synth::make_synth_scene(so);
+    REQUIRE(s.dataset.train[0].geometry_features.channels == 6);
+    TrainOptions plain = modulation_options(20);
+    plain.modulation = false;
+    TrainOptions distilled = plain;
+    distilled.lambda_pattern = 1.0;
+    distilled.lambda_depth_prior = 0.01;
+    distilled.depth_patch = 8;
+    Trainer a(s.dataset, plain), b(s.dataset, distilled);
+    TrainProgress pa, pb;
+    REQUIRE(a.step(&pa));
+    REQUIRE(b.step(&pb));
+    // Same first view and parameters: the difference is exactly the two extra terms, both >= 0.
+    CHECK(std::isfinite(pb.loss));
+    CHECK(pb.loss > pa.loss);
+    a.run();
+    b.run();
+    CHECK(a.scene().fields.feature != b.scene().fields.feature);
+    CHECK(a.scene().fields.density != b.scene().fields.density);  // L_d reaches the geometry
+    for (float v : b.scene().fields.feature) REQUIRE(std::isfinite(v));
+    TrainOptions bad = distilled;
+    bad.depth_patch = 1;
+    CHECK_THROWS_WITH_AS(Trainer(s.dataset, bad), doctest::Contains("depth_patch"), Error);
+}
