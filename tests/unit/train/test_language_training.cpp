@@ -18,18 +18,8 @@ using namespace langsvr::test;
 
 namespace {
 
-const synth::SynthScene& tiny_scene() {
-    static const synth::SynthScene s = synth::make_synth_scene(tiny_synth_options(1, 48, 48));
-    return s;
-}
-
-TrainOptions language_options(int iterations) {
-    TrainOptions o = tiny_train_options(iterations);
-    o.feature_dim = 8;
-    o.lr_feature = 0.05;
-    o.lr_confidence = 0.05;
-    return o;
-}
+const synth::SynthScene& tiny_scene() { return tiny_language_scene(); }
+TrainOptions language_options(int iterations) { return tiny_language_options(iterations); }
 
 }  // namespace
 
@@ -109,19 +99,10 @@ TEST_CASE("language training: a text query lights up the named object in a train
 TEST_CASE("language training: a resumed run equals an uninterrupted one bit for bit") {
     const synth::SynthScene& s = tiny_scene();
     const std::string path = (std::filesystem::temp_directory_path() / "langsvr_language_resume.ckpt").string();
-    TrainOptions o = language_options(40);
-    Trainer full(s.dataset, o);
-    full.run();
-    Trainer first(s.dataset, o);
-    for (int i = 0; i < 23; ++i) first.step();
-    first.save_checkpoint(path);
-    Trainer resumed(s.dataset, o);
-    resumed.load_checkpoint(path);
-    resumed.run();
-    CHECK(same_bits(full.scene().fields.feature, resumed.scene().fields.feature));
-    CHECK(same_bits(full.scene().fields.confidence, resumed.scene().fields.confidence));
-    CHECK(same_bits(full.scene().fields.density, resumed.scene().fields.density));
-    std::filesystem::remove(path);
+    const auto [full, resumed] = full_and_resumed(s.dataset, language_options(40), 23, path);
+    CHECK(same_bits(full->scene().fields.feature, resumed->scene().fields.feature));
+    CHECK(same_bits(full->scene().fields.confidence, resumed->scene().fields.confidence));
+    CHECK(same_bits(full->scene().fields.density, resumed->scene().fields.density));
 }
 
 TEST_CASE("language training: bad levels and dimensions are refused with a clear message") {

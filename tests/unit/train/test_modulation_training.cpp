@@ -17,16 +17,10 @@ using namespace langsvr::test;
 
 namespace {
 
-const synth::SynthScene& tiny_scene() {
-    static const synth::SynthScene s = synth::make_synth_scene(tiny_synth_options(1, 48, 48));
-    return s;
-}
+const synth::SynthScene& tiny_scene() { return tiny_language_scene(); }
 
 TrainOptions modulation_options(int iterations) {
-    TrainOptions o = tiny_train_options(iterations);
-    o.feature_dim = 8;
-    o.lr_feature = 0.05;
-    o.lr_confidence = 0.05;
+    TrainOptions o = tiny_language_options(iterations);
     o.modulation = true;
     o.lr_modulation = 0.01;
     return o;
@@ -89,18 +83,11 @@ TEST_CASE("modulation training: a resumed run equals an uninterrupted one bit fo
     const synth::SynthScene& s = tiny_scene();
     const std::string path = (std::filesystem::temp_directory_path() / "langsvr_modulation_resume.ckpt").string();
     const TrainOptions o = modulation_options(40);
-    Trainer full(s.dataset, o);
-    full.run();
-    Trainer first(s.dataset, o);
-    for (int i = 0; i < 23; ++i) first.step();
-    first.save_checkpoint(path);
-    Trainer resumed(s.dataset, o);
-    resumed.load_checkpoint(path);
-    resumed.run();
-    CHECK(same_bits(full.scene().fields.feature, resumed.scene().fields.feature));
-    CHECK(same_bits(full.scene().fields.density, resumed.scene().fields.density));
-    const auto a = full.language()->modulation.groups();
-    const auto b = resumed.language()->modulation.groups();
+    const auto [full, resumed] = full_and_resumed(s.dataset, o, 23, path);
+    CHECK(same_bits(full->scene().fields.feature, resumed->scene().fields.feature));
+    CHECK(same_bits(full->scene().fields.density, resumed->scene().fields.density));
+    const auto a = full->language()->modulation.groups();
+    const auto b = resumed->language()->modulation.groups();
     for (int g = 0; g < FeatureModulation::kNumGroups; ++g) CHECK(same_bits(*a[size_t(g)], *b[size_t(g)]));
     // A checkpoint without the module does not load into a run with it.
     TrainOptions plain = o;

@@ -7,8 +7,11 @@
 
 #include <doctest/doctest.h>
 
+#include <cstdio>
 #include <cstring>
+#include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "langsvr/synth/procedural_scene.h"
@@ -53,6 +56,37 @@ inline TrainOptions tiny_train_options(int iterations = 40, uint64_t seed = 7) {
     o.max_voxels = 20000;
     o.log_every = 1;
     return o;
+}
+
+/// The room at 48x48 with language features, built once per process (language tests).
+inline const synth::SynthScene& tiny_language_scene() {
+    static const synth::SynthScene s = synth::make_synth_scene(tiny_synth_options(1, 48, 48));
+    return s;
+}
+
+/// tiny_train_options with an 8-d language latent and language learning rates for short runs.
+inline TrainOptions tiny_language_options(int iterations) {
+    TrainOptions o = tiny_train_options(iterations);
+    o.feature_dim = 8;
+    o.lr_feature = 0.05;
+    o.lr_confidence = 0.05;
+    return o;
+}
+
+/// A run straight through, and the same run stopped after `stop` steps, checkpointed to `path`
+/// and resumed in a fresh trainer: {full, resumed}, both finished. The checkpoint is removed.
+inline std::pair<std::unique_ptr<Trainer>, std::unique_ptr<Trainer>> full_and_resumed(const Dataset& data, const TrainOptions& o,
+                                                                                      int stop, const std::string& path) {
+    auto full = std::make_unique<Trainer>(data, o);
+    full->run();
+    Trainer first(data, o);
+    for (int i = 0; i < stop; ++i) first.step();
+    first.save_checkpoint(path);
+    auto resumed = std::make_unique<Trainer>(data, o);
+    resumed->load_checkpoint(path);
+    resumed->run();
+    std::remove(path.c_str());
+    return {std::move(full), std::move(resumed)};
 }
 
 template <class T>
