@@ -1,9 +1,8 @@
 // SPDX-License-Identifier: Apache-2.0
 #include "langsvr/language/feature_codec.h"
 
-#include <fmt/format.h>
-
 #include <Eigen/Dense>
+#include <fmt/format.h>
 #include <algorithm>
 #include <cmath>
 
@@ -160,6 +159,12 @@ FeatureCodec autoencoder_codec(Mlp encoder, Mlp decoder) {
     c.decoder = std::move(decoder);
     c.check();
     return c;
+}
+
+std::string describe(const CodecFitReport& r) {
+    std::string text = fmt::format("{} codec: {} rows, reconstruction cosine {:.3f}", r.kind, r.rows, r.train_cosine);
+    if (r.heldout_rows > 0) text += fmt::format(", held-out {:.3f} ({} rows, {} Adam steps)", r.heldout_cosine, r.heldout_rows, r.steps);
+    return text + fmt::format(", {:.1f} s", r.seconds);
 }
 
 }  // namespace langsvr

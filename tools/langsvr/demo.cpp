@@ -105,6 +105,7 @@ int cmd_demo(int argc, char** argv) {
                    data.train.size());
         std::fflush(stdout);
         Trainer trainer(data, o);
+        if (trainer.codec_fit()) fmt::print("  {}\n", describe(*trainer.codec_fit()));
         trainer.run([](const TrainProgress& p) {
             fmt::print("  iter {:5d}/{}  loss {:.4f}  psnr {:5.2f}  voxels {:7d}  {:5.0f}s, eta {:4.0f}s{}\n", p.iteration, p.total, p.loss,
                        p.psnr, p.voxels, p.elapsed_seconds, p.eta_seconds, p.event.empty() ? "" : "  " + p.event);

@@ -151,6 +151,7 @@ int cmd_train(int argc, char** argv) {
     o.checkpoint_path = (out / "scene.ckpt").string();
     o.checkpoint_every = int(args.get_int("checkpoint-every", std::max(1, iterations / 10), 0));
     Trainer trainer(data, o);
+    if (trainer.codec_fit()) fmt::print("  {}\n", describe(*trainer.codec_fit()));
     if (args.flag("resume") && fs::exists(o.checkpoint_path)) {
         trainer.load_checkpoint(o.checkpoint_path);
         fmt::print("resumed from {} at iteration {}\n", o.checkpoint_path, trainer.state().iteration);

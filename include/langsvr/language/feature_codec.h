@@ -66,6 +66,9 @@ struct CodecFitReport {
     double seconds = 0;
 };
 
+/// One line for progress output, e.g. "autoencoder codec: 4827 rows, held-out cosine 0.617, 12.3 s".
+std::string describe(const CodecFitReport& report);
+
 /// An "autoencoder" codec from trained networks (input_dim and latent_dim from their widths).
 /// Throws Error(invalid_argument) as check() does.
 FeatureCodec autoencoder_codec(Mlp encoder, Mlp decoder);
