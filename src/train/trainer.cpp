@@ -429,7 +429,8 @@ bool Trainer::step(TrainProgress* progress) {
         adam.lr = m_options.lr_modulation * lr_scale;
         const auto params = m_language->modulation.groups();
         const auto grads_m = m_modulation_grad.groups();
-        for (int g = 0; g < FeatureModulation::kNumGroups; ++g) optim::adam_step(*params[size_t(g)], *grads_m[size_t(g)], m_state.modulation[size_t(g)], adam);
+        for (size_t g = 0; g < size_t(FeatureModulation::kNumGroups); ++g)
+            optim::adam_step(*params[g], *grads_m[g], m_state.modulation[g], adam);
     }
 
     TrainProgress local;
