@@ -262,3 +262,31 @@ TEST_CASE("bad invocations exit non-zero with a message naming the problem") {
         CHECK(help.out.find("usage") != std::string::npos);
     }
 }
+
+TEST_CASE("langsvr synth writes a room that train and eval-ovs run on as on a real capture") {
+    REQUIRE_CLI();
+    TempDir dir;
+    const std::string room = dir.file("room"), out = dir.file("scene"), json = dir.file("ovs.json");
+    const CliResult s = run_cli("synth --out '" + room + "' --views 8 --width 32 --height 32 --eval-views 1 --eval-size 96");
+    REQUIRE(s.code == 0);
+    CHECK(fs::exists(fs::path(room) / "language_features" / "synth_00001_f.npy"));
+    CHECK(fs::exists(fs::path(room) / "labels" / "eval_00000.json"));
+    const CliResult t = run_cli("train --data '" + room + "' --iterations 20 --out '" + out + "'");
+    REQUIRE(t.code == 0);
+    CHECK(t.out.find("pca codec:") != std::string::npos);  // language features were found on disk
+    const std::string scene = (fs::path(out) / "scene.lsvr").string();
+    const CliResult e = run_cli("eval-ovs --scene '" + scene + "' --labels '" + room + "/labels' --cameras '" + room +
+                                "/transforms_eval.json' --json '" + json + "'");
+    REQUIRE(e.code == 0);
+    CHECK(e.out.find("localization accuracy") != std::string::npos);
+    const std::string report = read_file_text(json);
+    CHECK(report.find("\"mean_miou\"") != std::string::npos);
+    CHECK(report.find("\"per_pair\"") != std::string::npos);
+    // One label folder per scene; labels whose frames have no camera name the file.
+    const CliResult pairs = run_cli("eval-ovs --scene '" + scene + "' --scene '" + scene + "' --labels '" + room + "/labels'");
+    CHECK(pairs.code == 2);
+    CHECK(pairs.err.find("give one label folder per scene") != std::string::npos);
+    const CliResult nocam = run_cli("eval-ovs --scene '" + scene + "' --labels '" + room + "/labels'");
+    CHECK(nocam.code != 0);
+    CHECK(nocam.err.find("no camera named 'eval_00000'") != std::string::npos);
+}
