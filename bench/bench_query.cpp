@@ -16,6 +16,7 @@
 
 #include "bench_common.h"
 #include "langsvr/grid/morton.h"
+#include "langsvr/language/autoencoder.h"
 #include "langsvr/language/feature_codec.h"
 #include "langsvr/language/text_encoder.h"
 #include "langsvr/query/relevancy.h"
@@ -38,6 +39,7 @@ usage: bench_query [options]
   --solid F          share of background voxels that pass the opacity test (default 0.4)
   --repeats N        timed queries per case, after one untimed warm-up (default 10)
   --text TEXT        the query (default "red ball"; the scene's object clusters encode it)
+  --codec KIND       pca (default) or autoencoder (LangSVR's, trained on the same rows first)
   --threads N        CPU threads (sets LANGSVR_NUM_THREADS)
   --json PATH        result file (default bench_query.json), written atomically
 )";
@@ -105,7 +107,7 @@ struct BuiltScene {
 /// `side`), random point densities with a `solid_share` chance of passing the opacity test,
 /// background latents encoding a random room label plus random noise, and spherical clusters whose
 /// latents encode `text` (three) or a distractor (two).
-BuiltScene build_scene(size_t count, uint64_t seed, double solid_share, const std::string& text) {
+BuiltScene build_scene(size_t count, uint64_t seed, double solid_share, const std::string& text, const std::string& codec) {
     BuiltScene b;
     int side = 1;
     while (size_t(side) * side * side < count) ++side;
@@ -133,7 +135,7 @@ BuiltScene build_scene(size_t count, uint64_t seed, double solid_share, const st
     vs.background = -1.0f;
     vs.active_sh_degree = 0;
 
-    // The language model: lexicon space, one level (m), a PCA codec fitted on noisy label rows
+    // The language model: lexicon space, one level (m), a codec fitted on noisy label rows
     // (the scene's labels, as a trained scene's codec is fitted on its views' features) and
     // random unit rows.
     SceneLanguage lang;
@@ -163,7 +165,15 @@ BuiltScene build_scene(size_t count, uint64_t seed, double solid_share, const st
             const std::vector<float> r = unit_gaussian(rng, dim);
             rows.insert(rows.end(), r.begin(), r.end());
         }
-        lang.codec = fit_pca_codec(rows.data(), rows.size() / size_t(dim), dim, kLatent);
+        const size_t count_rows = rows.size() / size_t(dim);
+        if (codec == "autoencoder") {
+            AutoencoderOptions ao;
+            ao.seed = seed;
+            AutoencoderResult r = train_autoencoder(rows.data(), count_rows, dim, kLatent, ao);
+            lang.codec = autoencoder_codec(std::move(r.encoder), std::move(r.decoder));
+        } else {
+            lang.codec = fit_pca_codec(rows.data(), count_rows, dim, kLatent);
+        }
     }
     for (const char* neg : query::kCanonicalNegatives) {
         const std::vector<float> n = encoder->encode(neg);
@@ -250,7 +260,7 @@ BuiltScene build_scene(size_t count, uint64_t seed, double solid_share, const st
 }
 
 int run(int argc, char** argv) {
-    const cli::Args args(argc, argv, 1, {.values = {"voxels", "seed", "solid", "repeats", "text", "threads", "json"}});
+    const cli::Args args(argc, argv, 1, {.values = {"voxels", "seed", "solid", "repeats", "text", "threads", "json", "codec"}});
     if (args.help()) {
         std::fputs(kUsage, stdout);
         return 0;
@@ -261,6 +271,8 @@ int run(int argc, char** argv) {
     if (!(solid_share < 1.0)) throw cli::UsageError("--solid must be in (0, 1)");
     const int repeats = int(args.get_int("repeats", 10, 1));
     const std::string text = args.get("text", "red ball");
+    const std::string codec = args.get("codec", "pca");
+    if (codec != "pca" && codec != "autoencoder") throw cli::UsageError("--codec must be pca or autoencoder, got '" + codec + "'");
     const std::string json_path = args.get("json", "bench_query.json");
     args.get_int("threads", 0, 1);  // validated; applied before parsing
     const int threads = num_threads();
@@ -269,7 +281,7 @@ int run(int argc, char** argv) {
     fmt::print("building a {}-voxel scene (seed {}) ...\n", voxels, seed);
     std::fflush(stdout);
     const auto build_start = Clock::now();
-    const BuiltScene built = build_scene(voxels, seed, solid_share, text);
+    const BuiltScene built = build_scene(voxels, seed, solid_share, text, codec);
     const Scene& scene = built.scene;
     scene.check_invariants();
     const double build_s = std::chrono::duration<double>(Clock::now() - build_start).count();
@@ -400,6 +412,7 @@ int run(int argc, char** argv) {
           {"solid_voxels", built.solid},
           {"solid_share_requested", solid_share},
           {"latent_dim", scene.language->codec.latent_dim},
+          {"codec", scene.language->codec.kind},
           {"levels", scene.language->levels},
           {"text_encoder", "lexicon"},
           {"clusters", clusters},
@@ -432,7 +445,8 @@ int run(int argc, char** argv) {
     const std::vector<std::pair<std::string, std::string>> rows = {
         {"scene", fmt::format("{} voxels (level {}, {} per side), {} solid ({:.1f}%)", n, built.level, built.side, built.solid,
                               100.0 * built.solid / n)},
-        {"query", fmt::format("\"{}\" (lexicon encoder, k = {}, 1 level), no camera", text, scene.language->codec.latent_dim)},
+        {"query", fmt::format("\"{}\" (lexicon encoder, {} codec, k = {}, 1 level), no camera", text, scene.language->codec.kind,
+                              scene.language->codec.latent_dim)},
         {"query only", ms(query_only)},
         {"embed + query", ms(embed_query)},
         {"embed only", ms(embed)},

@@ -8,8 +8,13 @@
 /// Lens distortion is removed when images are loaded; a Camera is always an ideal pinhole.
 #pragma once
 
+#include <algorithm>
 #include <array>
+#include <cmath>
+#include <cstdio>
+#include <string>
 
+#include "langsvr/common.h"
 #include "langsvr/math.h"
 
 namespace langsvr {
@@ -48,7 +53,39 @@ struct Camera {
 };
 
 /// Throws Error(invalid_argument) naming `what` if the camera has a bad size, non-finite or
-/// non-positive focal lengths, or a rotation that is not orthonormal.
-void validate_camera(const Camera& camera, const std::string& what);
+/// non-positive focal lengths, or a rotation that is not orthonormal. Inline and free of fmt, so
+/// the CUDA library (which links no core symbol) checks cameras with the same code.
+inline void validate_camera(const Camera& c, const std::string& what) {
+    auto bad = [&](const std::string& problem) { throw Error(Status::invalid_argument, what + ": " + problem); };
+    auto num = [](const char* format, double v) {
+        char buf[64];
+        std::snprintf(buf, sizeof buf, format, v);
+        return std::string(buf);
+    };
+    if (c.width <= 0 || c.height <= 0 || c.width > 65535 || c.height > 65535)
+        bad("invalid image size " + std::to_string(c.width) + "x" + std::to_string(c.height));
+    for (double v : {c.fx, c.fy, c.cx, c.cy})
+        if (!std::isfinite(v)) bad("intrinsics are not finite");
+    if (!(c.fx > 0) || !(c.fy > 0))
+        bad("focal length must be positive (fx=" + num("%.6g", c.fx) + ", fy=" + num("%.6g", c.fy) + ")");
+    for (double v : c.rotation)
+        if (!std::isfinite(v)) bad("pose contains NaN or infinity");
+    if (!std::isfinite(c.position.x) || !std::isfinite(c.position.y) || !std::isfinite(c.position.z))
+        bad("pose contains NaN or infinity");
+    // R^T R must be the identity and det(R) = +1 (a proper rotation, not singular or mirrored).
+    const auto& R = c.rotation;
+    double max_err = 0;
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j) {
+            double s = 0;
+            for (int k = 0; k < 3; ++k) s += R[k * 3 + i] * R[k * 3 + j];
+            max_err = std::max(max_err, std::abs(s - (i == j ? 1.0 : 0.0)));
+        }
+    const double det = R[0] * (R[4] * R[8] - R[5] * R[7]) - R[1] * (R[3] * R[8] - R[5] * R[6]) +
+                       R[2] * (R[3] * R[7] - R[4] * R[6]);
+    if (max_err > 1e-3 || det < 0)
+        bad("camera rotation is singular or not orthonormal (|R^T R - I| = " + num("%.3g", max_err) + ", det = " +
+            num("%.3g", det) + ")");
+}
 
 }  // namespace langsvr

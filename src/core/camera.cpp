@@ -1,8 +1,6 @@
 // SPDX-License-Identifier: Apache-2.0
 #include "langsvr/camera.h"
 
-#include <fmt/format.h>
-
 #include <cmath>
 
 namespace langsvr {
@@ -33,35 +31,6 @@ Camera Camera::resized(int new_width, int new_height) const {
     cam.cx *= sx;
     cam.cy *= sy;
     return cam;
-}
-
-void validate_camera(const Camera& c, const std::string& what) {
-    if (c.width <= 0 || c.height <= 0 || c.width > 65535 || c.height > 65535)
-        throw Error(Status::invalid_argument, fmt::format("{}: invalid image size {}x{}", what, c.width, c.height));
-    for (double v : {c.fx, c.fy, c.cx, c.cy})
-        if (!std::isfinite(v))
-            throw Error(Status::invalid_argument, fmt::format("{}: intrinsics are not finite", what));
-    if (!(c.fx > 0) || !(c.fy > 0))
-        throw Error(Status::invalid_argument, fmt::format("{}: focal length must be positive (fx={}, fy={})", what, c.fx, c.fy));
-    for (double v : c.rotation)
-        if (!std::isfinite(v)) throw Error(Status::invalid_argument, fmt::format("{}: pose contains NaN or infinity", what));
-    if (!std::isfinite(c.position.x) || !std::isfinite(c.position.y) || !std::isfinite(c.position.z))
-        throw Error(Status::invalid_argument, fmt::format("{}: pose contains NaN or infinity", what));
-    // R^T R must be the identity and det(R) = +1 (a proper rotation, not singular or mirrored).
-    const auto& R = c.rotation;
-    double max_err = 0;
-    for (int i = 0; i < 3; ++i)
-        for (int j = 0; j < 3; ++j) {
-            double s = 0;
-            for (int k = 0; k < 3; ++k) s += R[k * 3 + i] * R[k * 3 + j];
-            max_err = std::max(max_err, std::abs(s - (i == j ? 1.0 : 0.0)));
-        }
-    const double det = R[0] * (R[4] * R[8] - R[5] * R[7]) - R[1] * (R[3] * R[8] - R[5] * R[6]) +
-                       R[2] * (R[3] * R[7] - R[4] * R[6]);
-    if (max_err > 1e-3 || det < 0)
-        throw Error(Status::invalid_argument,
-                    fmt::format("{}: camera rotation is singular or not orthonormal (|R^T R - I| = {:.3g}, det = {:.3g})",
-                                what, max_err, det));
 }
 
 }  // namespace langsvr

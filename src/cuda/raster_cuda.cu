@@ -28,54 +28,6 @@ using namespace gpu_detail;
 
 namespace {
 
-std::string num(double v) {
-    char buf[64];
-    std::snprintf(buf, sizeof buf, "%.6g", v);
-    return buf;
-}
-
-/// validate_camera of src/core/camera.cpp (the CUDA library links no core symbol).
-void validate_camera_cuda(const Camera& c, const std::string& what) {
-    if (c.width <= 0 || c.height <= 0 || c.width > 65535 || c.height > 65535)
-        throw Error(Status::invalid_argument,
-                    what + ": invalid image size " + std::to_string(c.width) + "x" + std::to_string(c.height));
-    for (double v : {c.fx, c.fy, c.cx, c.cy})
-        if (!std::isfinite(v)) throw Error(Status::invalid_argument, what + ": intrinsics are not finite");
-    if (!(c.fx > 0) || !(c.fy > 0))
-        throw Error(Status::invalid_argument,
-                    what + ": focal length must be positive (fx=" + num(c.fx) + ", fy=" + num(c.fy) + ")");
-    for (double v : c.rotation)
-        if (!std::isfinite(v)) throw Error(Status::invalid_argument, what + ": pose contains NaN or infinity");
-    if (!std::isfinite(c.position.x) || !std::isfinite(c.position.y) || !std::isfinite(c.position.z))
-        throw Error(Status::invalid_argument, what + ": pose contains NaN or infinity");
-    const auto& R = c.rotation;
-    double max_err = 0;
-    for (int i = 0; i < 3; ++i)
-        for (int j = 0; j < 3; ++j) {
-            double s = 0;
-            for (int k = 0; k < 3; ++k) s += R[k * 3 + i] * R[k * 3 + j];
-            max_err = std::max(max_err, std::abs(s - (i == j ? 1.0 : 0.0)));
-        }
-    const double det = R[0] * (R[4] * R[8] - R[5] * R[7]) - R[1] * (R[3] * R[8] - R[5] * R[6]) +
-                       R[2] * (R[3] * R[7] - R[4] * R[6]);
-    if (max_err > 1e-3 || det < 0)
-        throw Error(Status::invalid_argument, what + ": camera rotation is singular or not orthonormal (|R^T R - I| = " +
-                                                  num(max_err) + ", det = " + num(det) + ")");
-}
-
-/// validate() of rasterizer_cpu.cpp, same checks and messages.
-void validate_cuda(const Camera& camera, const RenderSettings& s, uint32_t channels, int feature_dim) {
-    validate_camera_cuda(camera, "render camera");
-    if (s.sh_degree < 0 || s.sh_degree > 3)
-        throw Error(Status::invalid_argument, "render: sh_degree " + std::to_string(s.sh_degree) + " out of range 0..3");
-    if (s.samples_per_voxel < 1 || s.samples_per_voxel > 3)
-        throw Error(Status::invalid_argument,
-                    "render: samples_per_voxel " + std::to_string(s.samples_per_voxel) + " out of range 1..3");
-    if (!(s.near_plane > 0)) throw Error(Status::invalid_argument, "render: near_plane must be positive");
-    if ((channels & channel_feature) && feature_dim <= 0)
-        throw Error(Status::invalid_argument, "render: feature channel requested but the scene has no features");
-}
-
 DevCamera to_device(const Camera& c) {
     DevCamera d;
     d.width = c.width;
@@ -385,7 +337,7 @@ void CudaRasterizer::zero_gradients() {
 
 void CudaRasterizer::Impl::forward(const Camera& cam, const RenderSettings& s, uint32_t ch) {
     require_scene("render_forward");
-    validate_cuda(cam, s, ch, k);
+    validate_render_call(cam, s, ch, k);
     const int tx = (cam.width + kTileSize - 1) / kTileSize, ty = (cam.height + kTileSize - 1) / kTileSize;
     if (size_t(tx) * size_t(ty) > size_t(kMaxTiles))
         throw Error(Status::unsupported, "render_forward (CUDA): " + std::to_string(cam.width) + "x" +

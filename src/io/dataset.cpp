@@ -46,7 +46,7 @@ Dataset load_views(const std::string& path, const DatasetOptions& options, const
 
 Dataset load_dataset(const std::string& path, const DatasetOptions& options, const LoadProgress& progress) {
     // Bad folder options fail before the (slow) image loading.
-    const std::string features = language_features_folder(path, options.language_features);
+    const std::string features = dataset_subfolder(path, options.language_features, kLanguageFeaturesFolder, "language feature");
     const std::string depth = dataset_subfolder(path, options.depth_priors, kDepthPriorsFolder, "depth prior");
     const std::string geometry = dataset_subfolder(path, options.geometry_features, kGeometryFeaturesFolder, "geometry feature");
     Dataset ds = load_views(path, options, progress);

@@ -174,8 +174,4 @@ void attach_langsplat_features(Dataset& dataset, const std::string& dir, const L
     if (dim > 0) dataset.text_encoder = read_language_encoder_id(dir, dim);
 }
 
-std::string language_features_folder(const std::string& dataset_path, const std::string& option) {
-    return dataset_subfolder(dataset_path, option, kLanguageFeaturesFolder, "language feature");
-}
-
 }  // namespace langsvr

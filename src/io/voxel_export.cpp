@@ -42,6 +42,9 @@ void validate(const std::string& path, const VoxelScene& scene, const std::vecto
     if (!(options.box_scale > 0.0 && options.box_scale <= 1.0))
         throw Error(Status::invalid_argument,
                     fmt::format("{}: option box_scale must be in (0, 1], got {}", path, options.box_scale));
+    const std::string& name = options.ply_label_property;
+    if (name.empty() || std::any_of(name.begin(), name.end(), [](unsigned char c) { return c <= ' ' || c > '~'; }))
+        throw Error(Status::invalid_argument, fmt::format("{}: option ply_label_property '{}' is not a PLY name", path, name));
     const size_t n = scene.num_voxels();
     if (scene.fields.sh.size() != n * size_t(kShCoefficients) * 3)
         throw Error(Status::invalid_argument,
@@ -297,7 +300,7 @@ void write_voxels_ply(const std::string& path, const VoxelScene& scene, const st
     if (normals) header += "property float nx\nproperty float ny\nproperty float nz\n";
     if (options.colors) header += "property uchar red\nproperty uchar green\nproperty uchar blue\n";
     if (scalar) header += "property float relevancy\n";
-    if (labels) header += "property int label\n";
+    if (labels) header += "property int " + options.ply_label_property + "\n";
     if (options.cubes) header += fmt::format("element face {}\nproperty list uchar int vertex_indices\n", triangles);
     header += "end_header\n";
 

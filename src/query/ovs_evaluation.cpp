@@ -49,8 +49,8 @@ OvsReport evaluate_ovs(const Scene& scene, const TextEncoder& encoder, const std
             pair.hit = e.hit;
             pair.segmentation_level = lang.levels[size_t(e.segmentation_level)];
             pair.localization_level = lang.levels[size_t(e.localization_level)];
-            const Segmentation seg = segment(level_maps[size_t(e.segmentation_level)]);
-            for (size_t p = 0; p < pixels; ++p) pair.predicted_pixels += seg.mask.data[p] != 0, pair.true_pixels += c.mask.data[p] != 0;
+            pair.predicted_pixels = e.predicted_pixels;
+            for (uint8_t m : c.mask.data) pair.true_pixels += m != 0;
             report.miou += e.iou;
             report.accuracy += e.hit ? 1 : 0;
             OvsReport::Category& cat = report.per_category[c.category];

@@ -268,6 +268,7 @@ QueryEvaluation evaluate_query(const std::vector<ImageF>& level_maps, const Imag
     }
     ev.iou = iou(best_seg.mask, gt_mask);
     ev.hit = localization_hit(best_loc, gt_boxes);
+    for (uint8_t m : best_seg.mask.data) ev.predicted_pixels += m != 0;
     return ev;
 }
 

@@ -11,7 +11,6 @@
 #include "langsvr/query/relevancy.h"
 #include "langsvr/render/scene_render.h"
 #include "langsvr/render/voxel_math.h"
-#include "langsvr/util/files.h"
 #include "langsvr/util/parallel.h"
 
 namespace langsvr::query {
@@ -341,49 +340,6 @@ SceneQueryResult query_scene(const Scene& scene, const QueryEmbeddings& e, const
     for (size_t v = 0; v < n; ++v)
         if (label[v] >= 0) r.voxel_instance[v] = rank[size_t(label[v])];
     return r;
-}
-
-void write_query_ply(const std::string& path, const Scene& scene, const SceneQueryResult& result) {
-    const VoxelScene& vs = scene.voxels;
-    if (result.voxel_mask.size() != vs.num_voxels())
-        throw Error(Status::invalid_argument, path + ": the query result belongs to another scene");
-    // Instance index per voxel, in the result's (sorted) instance order.
-    std::vector<int> instance(vs.num_voxels(), -1);
-    int count = 0;
-    const std::vector<int> label = connected_components(vs.grid, result.voxel_mask, &count);
-    std::vector<int> rank(count, -1);
-    for (size_t i = 0; i < result.instances.size(); ++i) {
-        const size_t pv = result.instances[i].peak_voxel;
-        if (pv < label.size() && label[pv] >= 0) rank[label[pv]] = int(i);
-    }
-    size_t points = 0;
-    for (size_t v = 0; v < vs.num_voxels(); ++v) {
-        if (!result.voxel_mask[v]) continue;
-        instance[v] = label[v] >= 0 ? rank[label[v]] : -1;
-        ++points;
-    }
-    std::string out = fmt::format(
-        "ply\nformat binary_little_endian 1.0\ncomment langsvr query result: matched voxel centres\n"
-        "element vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\n"
-        "property uchar green\nproperty uchar blue\nproperty float relevancy\nproperty int instance\nend_header\n",
-        points);
-    auto put = [&](const void* p, size_t size) { out.append(static_cast<const char*>(p), size); };
-    for (size_t v = 0; v < vs.num_voxels(); ++v) {
-        if (!result.voxel_mask[v]) continue;
-        const Vec3d c = vs.grid.voxel_center(v);
-        const float xyz[3] = {float(c.x), float(c.y), float(c.z)};
-        put(xyz, sizeof xyz);
-        for (int ch = 0; ch < 3; ++ch) {
-            // Degree-0 colour of the voxel (its view-independent part).
-            const double rgb = 0.5 + raster::kShC0 * vs.fields.sh[v * raster::kShCoeffStride + ch];
-            const uint8_t u = uint8_t(std::lround(std::clamp(rgb, 0.0, 1.0) * 255.0));
-            put(&u, 1);
-        }
-        put(&result.voxel_relevancy[v], sizeof(float));
-        const int32_t inst = instance[v];
-        put(&inst, sizeof inst);
-    }
-    write_file_atomically(path, out.data(), out.size());
 }
 
 }  // namespace langsvr::query

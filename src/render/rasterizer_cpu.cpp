@@ -3,8 +3,6 @@
 // voxel_math.h and is shared with the CUDA backend.
 #include "langsvr/render/rasterizer.h"
 
-#include <fmt/format.h>
-
 #include <algorithm>
 #include <bit>
 #include <cmath>
@@ -40,17 +38,6 @@ PixelRay<T> make_ray(const Camera& cam, int px, int py, double near_plane) {
     r.z_scale = T(1.0 / len);
     r.octant = direction_octant(r.dir);
     return r;
-}
-
-void validate(const Camera& camera, const RenderSettings& s, uint32_t channels, int feature_dim) {
-    validate_camera(camera, "render camera");
-    if (s.sh_degree < 0 || s.sh_degree > 3)
-        throw Error(Status::invalid_argument, fmt::format("render: sh_degree {} out of range 0..3", s.sh_degree));
-    if (s.samples_per_voxel < 1 || s.samples_per_voxel > kMaxSamplesPerVoxel)
-        throw Error(Status::invalid_argument, fmt::format("render: samples_per_voxel {} out of range 1..3", s.samples_per_voxel));
-    if (!(s.near_plane > 0)) throw Error(Status::invalid_argument, "render: near_plane must be positive");
-    if ((channels & channel_feature) && feature_dim <= 0)
-        throw Error(Status::invalid_argument, "render: feature channel requested but the scene has no features");
 }
 
 /// Gathers voxel v's 8 corner densities.
@@ -244,7 +231,7 @@ namespace {
 template <class T>
 void render_forward(const Grid& grid, const SceneParams<T>& params, const Camera& cam, const RenderSettings& s,
                     uint32_t channels, RenderResult<T>& out) {
-    validate(cam, s, channels, params.feature_dim);
+    validate_render_call(cam, s, channels, params.feature_dim);
     const int W = cam.width, H = cam.height, k = params.feature_dim;
     const size_t n = grid.num_voxels(), npix = size_t(W) * H;
     out.width = W;

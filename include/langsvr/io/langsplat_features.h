@@ -50,8 +50,4 @@ void write_language_encoder_id(const std::string& dir, const TextEncoderId& id);
 /// dataset.text_encoder. Files are read on the CPU threads.
 void attach_langsplat_features(Dataset& dataset, const std::string& dir, const LoadProgress& progress = {});
 
-/// The feature folder load_dataset uses for a dataset at `dataset_path` under `option`
-/// (DatasetOptions::language_features): "" if none, else the folder.
-std::string language_features_folder(const std::string& dataset_path, const std::string& option);
-
 }  // namespace langsvr

@@ -52,6 +52,8 @@ struct VoxelExportOptions {
     double box_scale = 1.0;   ///< box side relative to the voxel side, in (0, 1]; below 1 leaves gaps between boxes
     bool normals = true;      ///< boxes only: flat per-face normals (glTF NORMAL, PLY nx ny nz)
     bool colors = true;       ///< SH DC colour per vertex (glTF COLOR_0, PLY red green blue)
+    /// PLY name of the int label property (glTF always says _LABEL); a PLY identifier.
+    std::string ply_label_property = "label";
 };
 
 /// A selection of voxels and its optional per-voxel values, for the overloads below.

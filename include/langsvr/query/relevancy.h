@@ -119,6 +119,7 @@ struct QueryEvaluation {
     bool hit = false;            ///< localization hit at the chosen localization level
     int segmentation_level = 0;  ///< argmax over levels of Segmentation::score (first on ties)
     int localization_level = 0;  ///< argmax over levels of Localization::score (first on ties)
+    size_t predicted_pixels = 0; ///< pixels of the chosen segmentation level's mask
 };
 
 /// §4.4 + §4.5 for one query: level_maps holds one relevancy map per level (3 for LangSplat, 1 for

@@ -23,10 +23,12 @@
 
 #include <array>
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include "langsvr/camera.h"
 #include "langsvr/grid/octree_grid.h"
+#include "langsvr/render/voxel_math.h"
 
 namespace langsvr::raster {
 
@@ -68,6 +70,21 @@ struct RenderSettings {
     /// fields, not the densities (language follows the geometry instead of reshaping it).
     bool language_moves_geometry = true;
 };
+
+/// The argument checks of a render call, shared by the CPU and CUDA rasterizers (inline, no fmt):
+/// Error(invalid_argument) for a bad camera (validate_camera), SH degree, sample count or near
+/// plane, or a feature channel on a scene without features.
+inline void validate_render_call(const Camera& camera, const RenderSettings& s, uint32_t channels, int feature_dim) {
+    validate_camera(camera, "render camera");
+    if (s.sh_degree < 0 || s.sh_degree > 3)
+        throw Error(Status::invalid_argument, "render: sh_degree " + std::to_string(s.sh_degree) + " out of range 0..3");
+    if (s.samples_per_voxel < 1 || s.samples_per_voxel > kMaxSamplesPerVoxel)
+        throw Error(Status::invalid_argument, "render: samples_per_voxel " + std::to_string(s.samples_per_voxel) +
+                                                  " out of range 1.." + std::to_string(kMaxSamplesPerVoxel));
+    if (!(s.near_plane > 0)) throw Error(Status::invalid_argument, "render: near_plane must be positive");
+    if ((channels & channel_feature) && feature_dim <= 0)
+        throw Error(Status::invalid_argument, "render: feature channel requested but the scene has no features");
+}
 
 /// Contracted distance used by the distortion regularizer: x = t / unit, then x below 1 and
 /// 2 - 1/x above, so far segments count less (Mip-NeRF 360's contraction).

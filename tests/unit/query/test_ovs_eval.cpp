@@ -173,6 +173,10 @@ TEST_CASE("query: evaluate_query picks the level with the highest score, not the
     CHECK(good.hit);
     CHECK(good.iou == iou(segment(strong).mask, gt));
     CHECK(good.iou > 0.3);
+    size_t strong_pixels = 0;
+    for (uint8_t m : segment(strong).mask.data) strong_pixels += m;
+    CHECK(strong_pixels > 0);
+    CHECK(good.predicted_pixels == strong_pixels);  // the chosen level's mask
 
     // The brightest level sits on the wrong object: it is chosen anyway (no oracle level).
     const ImageF wrong = blob_map(w, h, 0.3f, 0.9f, 75, 55, 6);
