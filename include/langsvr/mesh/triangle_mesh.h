@@ -19,7 +19,7 @@ namespace langsvr {
 struct TriangleMesh {
     std::vector<Vec3f> positions;
     std::vector<Vec3f> normals;                  ///< unit vertex normals
-    std::vector<std::array<uint8_t, 3>> colors;  ///< sRGB-encoded 8-bit colours
+    std::vector<std::array<uint8_t, 3>> colors;  ///< 8-bit RGB, encoded like the PNG renders
     std::vector<float> relevancy;                ///< a scalar per vertex (e.g. text-query relevancy)
     std::vector<int32_t> labels;                 ///< an object label per vertex (-1: none)
     std::vector<uint32_t> indices;               ///< 3 per triangle
