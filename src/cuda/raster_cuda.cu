@@ -172,7 +172,7 @@ struct CudaRasterizer::Impl {
     DeviceBuffer<uint32_t> values[2];
     DeviceBuffer<unsigned char> temp;
     DeviceBuffer<uint32_t> tile_offsets;
-    DeviceBuffer<float> out_rgb, out_depth, out_normal, out_feature, out_conf, out_trans;
+    DeviceBuffer<float> out_rgb, out_depth, out_median, out_normal, out_feature, out_conf, out_trans;
     DeviceBuffer<int> max_weight;
     DeviceBuffer<uint64_t> pixel_hits, hit_end;
 
@@ -401,6 +401,7 @@ void CudaRasterizer::Impl::forward(const Camera& cam, const RenderSettings& s, u
     const int kr = (ch & channel_feature) ? k : 0;
     out_rgb.resize(want_rgb ? np * 3 : 0);
     out_depth.resize((ch & channel_depth) ? np : 0);
+    out_median.resize((ch & channel_median_depth) ? np : 0);
     out_normal.resize((ch & channel_normal) ? np * 3 : 0);
     out_feature.resize(np * size_t(kr));
     out_conf.resize((ch & channel_confidence) ? np : 0);
@@ -419,6 +420,7 @@ void CudaRasterizer::Impl::forward(const Camera& cam, const RenderSettings& s, u
     a.record = 0;
     a.rgb = out_rgb.empty() ? nullptr : out_rgb.data();
     a.depth = out_depth.empty() ? nullptr : out_depth.data();
+    a.median_depth = out_median.empty() ? nullptr : out_median.data();
     a.normal = out_normal.empty() ? nullptr : out_normal.data();
     a.feature = out_feature.empty() ? nullptr : out_feature.data();
     a.confidence = out_conf.empty() ? nullptr : out_conf.data();
@@ -447,6 +449,7 @@ void CudaRasterizer::download(RenderResult<float>& out, bool with_binning) const
     out.feature_dim = kr;
     download_vector(f.out_rgb, out.rgb, (ch & channel_rgb) ? np * 3 : 0, f.stream);
     download_vector(f.out_depth, out.depth, (ch & channel_depth) ? np : 0, f.stream);
+    download_vector(f.out_median, out.median_depth, (ch & channel_median_depth) ? np : 0, f.stream);
     download_vector(f.out_normal, out.normal, (ch & channel_normal) ? np * 3 : 0, f.stream);
     download_vector(f.out_feature, out.feature, np * size_t(kr), f.stream);
     download_vector(f.out_conf, out.confidence, (ch & channel_confidence) ? np : 0, f.stream);
@@ -671,6 +674,7 @@ CudaOutputView CudaRasterizer::device_outputs() const {
     v.feature_dim = (m->channels & channel_feature) ? m->k : 0;
     v.rgb = m->out_rgb.empty() ? nullptr : m->out_rgb.data();
     v.depth = m->out_depth.empty() ? nullptr : m->out_depth.data();
+    v.median_depth = m->out_median.empty() ? nullptr : m->out_median.data();
     v.normal = m->out_normal.empty() ? nullptr : m->out_normal.data();
     v.feature = m->out_feature.empty() ? nullptr : m->out_feature.data();
     v.confidence = m->out_conf.empty() ? nullptr : m->out_conf.data();

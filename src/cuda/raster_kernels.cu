@@ -264,6 +264,7 @@ __global__ void __launch_bounds__(kB) forward_kernel(const ForwardArgs A) {
     const bool record = A.record != 0;
     const bool c_rgb = !record && (A.channels & channel_rgb);
     const bool c_depth = !record && (A.channels & channel_depth);
+    const bool c_median = !record && (A.channels & channel_median_depth);
     const bool c_normal = !record && (A.channels & channel_normal);
     const bool c_conf = !record && (A.channels & channel_confidence);
     const int k = record ? 0 : A.feature_dim;
@@ -274,7 +275,7 @@ __global__ void __launch_bounds__(kB) forward_kernel(const ForwardArgs A) {
     float T = 1.f;
     bool done = !inside;
     uint32_t nhits = 0;
-    float acc_rgb[3] = {0.f, 0.f, 0.f}, acc_n[3] = {0.f, 0.f, 0.f}, acc_depth = 0.f, acc_conf = 0.f;
+    float acc_rgb[3] = {0.f, 0.f, 0.f}, acc_n[3] = {0.f, 0.f, 0.f}, acc_depth = 0.f, acc_conf = 0.f, median = 0.f;
     uint64_t rec = 0, rec_end = 0;
     float w_sum = 0.f, wm_sum = 0.f;
     if (record && inside) {
@@ -326,6 +327,7 @@ __global__ void __launch_bounds__(kB) forward_kernel(const ForwardArgs A) {
                 if (c_rgb)
                     for (int c = 0; c < 3; ++c) acc_rgb[c] += w * sb.rgb[c][j];
                 if (c_depth) acc_depth += w * 0.5f * (a + b) * ray.z_scale;
+                if (c_median && T > 0.5f && T * (1.f - alpha) <= 0.5f) median = 0.5f * (a + b) * ray.z_scale;
                 if (c_normal)
                     for (int c = 0; c < 3; ++c) acc_n[c] += w * sb.nrm[c][j];
                 if (k) {
@@ -350,6 +352,7 @@ __global__ void __launch_bounds__(kB) forward_kernel(const ForwardArgs A) {
     if (c_rgb)
         for (int c = 0; c < 3; ++c) A.rgb[pix * 3 + c] = acc_rgb[c] + (A.set.use_background ? T * A.set.background[c] : 0.f);
     if (c_depth) A.depth[pix] = acc_depth;
+    if (c_median) A.median_depth[pix] = median;
     if (c_normal)
         for (int c = 0; c < 3; ++c) A.normal[pix * 3 + c] = acc_n[c];
     for (int c = 0; c < k; ++c) A.feature[pix * size_t(k) + c] = my_feat[c * kB];

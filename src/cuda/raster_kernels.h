@@ -72,6 +72,7 @@ struct ForwardArgs {
     // render mode
     float* rgb = nullptr;
     float* depth = nullptr;
+    float* median_depth = nullptr;
     float* normal = nullptr;
     float* feature = nullptr;
     float* confidence = nullptr;

@@ -162,6 +162,56 @@ double pattern_consistency_loss(const T* f, int cf, const T* g, int cg, const un
     return total / double(pairs);
 }
 
+std::vector<float> normals_from_depth(const float* depth, const Camera& camera) {
+    const int W = camera.width, H = camera.height;
+    std::vector<float> normals(size_t(W) * H * 3, 0.0f);
+    auto valid = [&](int x, int y) {
+        const float z = depth[size_t(y) * W + x];
+        return std::isfinite(z) && z > 0;
+    };
+    auto point = [&](int x, int y) {
+        const double z = depth[size_t(y) * W + x];
+        return camera.position + camera.to_world_direction(camera.camera_direction(x + 0.5, y + 0.5) * z);
+    };
+    for (int y = 1; y + 1 < H; ++y)
+        for (int x = 1; x + 1 < W; ++x) {
+            if (!valid(x, y) || !valid(x - 1, y) || !valid(x + 1, y) || !valid(x, y - 1) || !valid(x, y + 1)) continue;
+            Vec3d n = cross(point(x + 1, y) - point(x - 1, y), point(x, y + 1) - point(x, y - 1));
+            const double len = norm(n);
+            if (!(len > 0)) continue;
+            n = n / len;
+            if (dot(n, point(x, y) - camera.position) > 0) n = -n;  // face the camera
+            float* out = &normals[(size_t(y) * W + x) * 3];
+            out[0] = float(n.x);
+            out[1] = float(n.y);
+            out[2] = float(n.z);
+        }
+    return normals;
+}
+
+template <class T>
+double depth_normal_loss(const T* rendered_normal, const float* depth_normal, size_t pixels, T* dL_dnormal, double weight) {
+    size_t count = 0;
+    for (size_t p = 0; p < pixels; ++p) {
+        const float* t = depth_normal + p * 3;
+        count += (t[0] != 0 || t[1] != 0 || t[2] != 0);
+    }
+    if (count == 0) return 0.0;
+    const double inv = 1.0 / double(count);
+    double sum = 0;
+    for (size_t p = 0; p < pixels; ++p) {
+        const float* t = depth_normal + p * 3;
+        if (t[0] == 0 && t[1] == 0 && t[2] == 0) continue;
+        const T* n = rendered_normal + p * 3;
+        sum += 1.0 - (double(n[0]) * t[0] + double(n[1]) * t[1] + double(n[2]) * t[2]);
+        if (dL_dnormal)
+            for (int c = 0; c < 3; ++c) dL_dnormal[p * 3 + c] += T(-weight * inv * t[c]);
+    }
+    return sum * inv;
+}
+
+template double depth_normal_loss<float>(const float*, const float*, size_t, float*, double);
+template double depth_normal_loss<double>(const double*, const float*, size_t, double*, double);
 template double depth_correlation_loss<float>(const float*, const float*, const unsigned char*, size_t, float*, double);
 template double depth_correlation_loss<double>(const double*, const double*, const unsigned char*, size_t, double*, double);
 template double patch_depth_correlation_loss<float>(const float*, const float*, const unsigned char*, int, int, int, float*, double);

@@ -241,6 +241,7 @@ void render_forward(const Grid& grid, const SceneParams<T>& params, const Camera
     auto sized = [&](std::vector<T>& buf, uint32_t ch, size_t per_pixel) { buf.assign((channels & ch) ? npix * per_pixel : 0, T(0)); };
     sized(out.rgb, channel_rgb, 3);
     sized(out.depth, channel_depth, 1);
+    sized(out.median_depth, channel_median_depth, 1);
     sized(out.normal, channel_normal, 3);
     sized(out.feature, channel_feature, size_t(k));
     sized(out.confidence, channel_confidence, 1);
@@ -276,13 +277,16 @@ void render_forward(const Grid& grid, const SceneParams<T>& params, const Camera
         const size_t np = tp.rays.size();
         // Per-pixel accumulators of the tile; written to the outputs at the end.
         std::vector<std::vector<Hit<T>>> kept(out.keep_hits ? np : 0);
-        std::vector<T> rgb((channels & channel_rgb) ? np * 3 : 0, T(0)), depth(np, T(0)), conf(np, T(0)),
+        std::vector<T> rgb((channels & channel_rgb) ? np * 3 : 0, T(0)), depth(np, T(0)), median(np, T(0)), conf(np, T(0)),
             normal((channels & channel_normal) ? np * 3 : 0, T(0)), feat((channels & channel_feature) ? np * k : 0, T(0));
         walk_tile(grid, params.density, out.binned, tile, tp, s, [&](size_t local, const Hit<T>& h) {
             const T w = h.trans * h.alpha;
             if (channels & channel_rgb)
                 for (int c = 0; c < 3; ++c) rgb[local * 3 + c] += w * out.voxel_rgb[h.voxel * 3 + c];
             if (channels & channel_depth) depth[local] += w * T(0.5) * (h.a + h.b) * tp.rays[local].z_scale;
+            // The one voxel whose alpha takes T from above 0.5 to 0.5 or below.
+            if ((channels & channel_median_depth) && h.trans > T(0.5) && h.trans * (T(1) - h.alpha) <= T(0.5))
+                median[local] = T(0.5) * (h.a + h.b) * tp.rays[local].z_scale;
             if (channels & channel_normal) {
                 T g[8];
                 corner_density(grid, params.density, h.voxel, g);
@@ -314,6 +318,7 @@ void render_forward(const Grid& grid, const SceneParams<T>& params, const Camera
                     for (int c = 0; c < 3; ++c)
                         out.rgb[pix * 3 + c] = rgb[local * 3 + c] + (s.use_background ? trans * T(s.background[c]) : T(0));
                 if (channels & channel_depth) out.depth[pix] = depth[local];
+                if (channels & channel_median_depth) out.median_depth[pix] = median[local];
                 if (channels & channel_normal)
                     for (int c = 0; c < 3; ++c) out.normal[pix * 3 + c] = normal[local * 3 + c];
                 if (channels & channel_feature)

@@ -62,6 +62,8 @@ const std::vector<Field>& fields() {
         LANGSVR_FIELD("lambda_depth_prior", o.lambda_depth_prior),
         LANGSVR_FIELD("depth_patch", o.depth_patch),
         LANGSVR_FIELD("lambda_pattern", o.lambda_pattern),
+        LANGSVR_FIELD("lambda_depth_normal", o.lambda_depth_normal),
+        LANGSVR_FIELD("depth_normal_from", o.depth_normal_from),
         LANGSVR_FIELD("adapt_every", o.adapt_every),
         LANGSVR_FIELD("prune_until", o.prune_until),
         LANGSVR_FIELD("subdivide_until", o.subdivide_until),

@@ -47,6 +47,8 @@ void validate_options(const TrainOptions& o) {
         if (!(lr >= 0) || !std::isfinite(lr)) bad("learning rates must be finite and >= 0");
     if (o.depth_patch < 0 || o.depth_patch == 1) bad(fmt::format("depth_patch {} must be 0 (whole image) or at least 2", o.depth_patch));
     if (!(o.lambda_pattern >= 0) || !std::isfinite(o.lambda_pattern)) bad("lambda_pattern must be finite and >= 0");
+    if (!(o.lambda_depth_normal >= 0) || !std::isfinite(o.lambda_depth_normal)) bad("lambda_depth_normal must be finite and >= 0");
+    if (!(o.depth_normal_from >= 0 && o.depth_normal_from <= 1)) bad("depth_normal_from must be in [0, 1]");
     if (o.codec != "pca" && o.codec != "autoencoder") bad(fmt::format("codec '{}' must be pca or autoencoder", o.codec));
 }
 
@@ -312,7 +314,10 @@ bool Trainer::step(TrainProgress* progress) {
     const raster::SceneParams<float> params = params_of(m_scene);
     const bool use_depth = m_options.lambda_depth_prior > 0 && view.depth_prior.width == view.camera.width &&
                            view.depth_prior.height == view.camera.height && view.depth_prior.channels == 1;
+    const bool use_depth_normal =
+        m_options.lambda_depth_normal > 0 && it > int(m_options.depth_normal_from * m_options.iterations);
     const uint32_t channels = raster::channel_rgb | (use_depth ? raster::channel_depth : 0u) |
+                              (use_depth_normal ? raster::channel_normal | raster::channel_median_depth : 0u) |
                               (use_language ? raster::channel_feature | raster::channel_confidence : 0u);
     raster::render_forward(m_scene.grid, params, view.camera, settings, channels, fwd);
 
@@ -364,6 +369,15 @@ bool Trainer::step(TrainProgress* progress) {
                                                          dL_ddepth.data(), l));
     }
 
+    std::vector<float> dL_dnormal;
+    if (use_depth_normal) {
+        // The median depth's normals are a fixed target: only the rendered normals move.
+        const std::vector<float> target_normal = loss::normals_from_depth(fwd.median_depth.data(), view.camera);
+        dL_dnormal.assign(fwd.normal.size(), 0.0f);
+        const double l = m_options.lambda_depth_normal;
+        total += l * loss::depth_normal_loss(fwd.normal.data(), target_normal.data(), pixels, dL_dnormal.data(), l);
+    }
+
     std::vector<float> dL_dfeature, dL_dconfidence;
     if (use_language) total += language_loss(view_index, features, fwd.confidence.data(), dL_dfeature, dL_dconfidence);
     const ImageF& geometry = view.geometry_features;
@@ -394,6 +408,7 @@ bool Trainer::step(TrainProgress* progress) {
     dL.transmittance = dL_dT.empty() ? nullptr : dL_dT.data();
     dL.target_rgb = target.data();
     dL.depth = dL_ddepth.empty() ? nullptr : dL_ddepth.data();
+    dL.normal = dL_dnormal.empty() ? nullptr : dL_dnormal.data();
     raster::ParamGradients<float> grads;
     grads.density = g_density.data();
     grads.sh = g_sh.data();

@@ -2,10 +2,14 @@
 /// @file depth_losses.h
 /// @brief Geometric distillation losses: depth correlation against a monocular depth prior (scale
 /// and shift invariant, whole image or patch-wise) and pattern consistency against a geometry
-/// foundation model's features (LangSVR's L_d and L_p).
+/// foundation model's features (LangSVR's L_d and L_p), and the depth-normal consistency
+/// regularizer (rendered normals against the normals the rendered median depth implies).
 #pragma once
 
 #include <cstddef>
+#include <vector>
+
+#include "langsvr/camera.h"
 
 namespace langsvr::loss {
 
@@ -40,5 +44,21 @@ inline constexpr int kPatternOffsets[4][2] = {{1, 0}, {1, 1}, {0, 1}, {-1, 1}};
 template <class T>
 double pattern_consistency_loss(const T* features, int channels_f, const T* geometry, int channels_g, const unsigned char* valid,
                                 int width, int height, T* dL_dfeatures, double weight = 1.0);
+
+/// World-space unit normals implied by a z-depth map: pixel (x, y) is unprojected through its
+/// centre at its depth, P(x, y) = position + R * (((x + 0.5 - cx) / fx, (y + 0.5 - cy) / fy, 1) * z),
+/// and n = normalize(cross(P(x+1, y) - P(x-1, y), P(x, y+1) - P(x, y-1))), flipped to face the
+/// camera. [H, W, 3]; (0, 0, 0) on the image border, where the pixel or one of its four
+/// neighbours has a depth that is not positive and finite, and where the cross product vanishes.
+std::vector<float> normals_from_depth(const float* depth, const Camera& camera);
+
+/// Depth-normal consistency (SVRaster's normal / median-depth term): mean over the pixels whose
+/// target is non-zero of 1 - <N_r, N_d>, with N_r the rendered normal (composited, so its length
+/// is at most 1 and the loss also asks for opaque surfaces) and N_d the fixed target, typically
+/// normals_from_depth of the rendered median depth (the depth side takes no gradient). Both are
+/// [pixels, 3]. Returns 0 with no valid pixel. ADDS weight * dL/dN_r into dL_dnormal when non-null.
+template <class T>
+double depth_normal_loss(const T* rendered_normal, const float* depth_normal, size_t pixels, T* dL_dnormal,
+                         double weight = 1.0);
 
 }  // namespace langsvr::loss

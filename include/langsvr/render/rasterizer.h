@@ -17,8 +17,9 @@
 ///     confidence. Per-thread accumulators over a fixed tile-to-thread assignment make the result
 ///     independent of timing.
 /// Outputs are per pixel: RGB (+ background * T), depth (z-depth of each voxel's segment
-/// midpoint, composited, not normalized by alpha), outward normal (composited), k-channel
-/// feature, raw confidence (composited; the sigmoid is applied by losses), final transmittance T.
+/// midpoint, composited, not normalized by alpha), median depth (that of the voxel where T
+/// crosses 0.5), outward normal (composited), k-channel feature, raw confidence (composited; the
+/// sigmoid is applied by losses), final transmittance T.
 #pragma once
 
 #include <array>
@@ -42,6 +43,9 @@ enum Channels : uint32_t {
     channel_normal = 1u << 2,
     channel_feature = 1u << 3,
     channel_confidence = 1u << 4,
+    /// Median depth: the z-depth of the segment midpoint of the voxel where the transmittance
+    /// falls to 0.5 or below (0 where it never does). Forward only: it has no gradient.
+    channel_median_depth = 1u << 5,
 };
 
 struct RenderSettings {
@@ -138,6 +142,7 @@ struct RenderResult {
     uint32_t channels = 0;
     std::vector<T> rgb;            ///< [H, W, 3]
     std::vector<T> depth;          ///< [H, W]
+    std::vector<T> median_depth;   ///< [H, W] (channel_median_depth)
     std::vector<T> normal;         ///< [H, W, 3] world space
     std::vector<T> feature;        ///< [H, W, k]
     std::vector<T> confidence;     ///< [H, W]

@@ -71,6 +71,7 @@ struct CudaOutputView {
     uint32_t channels = 0;
     const float* rgb = nullptr;            ///< [H, W, 3]
     const float* depth = nullptr;          ///< [H, W]
+    const float* median_depth = nullptr;   ///< [H, W]
     const float* normal = nullptr;         ///< [H, W, 3]
     const float* feature = nullptr;        ///< [H, W, k]
     const float* confidence = nullptr;     ///< [H, W]

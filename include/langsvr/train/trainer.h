@@ -94,6 +94,11 @@ struct TrainOptions {
     /// features: the neighbour similarities of the language features (m_f with modulation) are
     /// pulled towards those of the geometry features (loss::pattern_consistency_loss). 0: off.
     double lambda_pattern = 0;
+    /// Weight of the depth-normal consistency regularizer (SVRaster's normal / median-depth term,
+    /// 0.001 in its mesh configs): rendered normals are pulled towards the normals of the rendered
+    /// median depth (loss::depth_normal_loss), from depth_normal_from on. 0: off.
+    double lambda_depth_normal = 0;
+    double depth_normal_from = 0.15;  ///< fraction of the run (SVRaster: 3k of 20k)
     // Adaptive structure
     int adapt_every = 1000;        ///< in the 20k schedule; scaled
     double prune_until = 0.9;      ///< fraction of the run

@@ -21,7 +21,8 @@ namespace langsvr::test::cuda {
 
 using namespace langsvr::raster;
 
-inline constexpr uint32_t kAllChannels = channel_rgb | channel_depth | channel_normal | channel_feature | channel_confidence;
+inline constexpr uint32_t kAllChannels =
+    channel_rgb | channel_depth | channel_median_depth | channel_normal | channel_feature | channel_confidence;
 
 /// True when a CUDA device is usable. Otherwise logs "SKIPPED" with the reason (built without
 /// CUDA, no driver, a driver too old for the runtime, no device, no kernel image for the device)

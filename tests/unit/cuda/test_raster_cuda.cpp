@@ -89,6 +89,14 @@ std::string check_forward(CudaRasterizer& gpu, const Scene& sc, const RenderSett
     add("T", compare_channel(label, "transmittance", cpu.transmittance, dev.transmittance, 1, W, tol));
     if (channels & channel_rgb) add("rgb", compare_channel(label, "rgb", cpu.rgb, dev.rgb, 3, W, tol));
     if (channels & channel_depth) add("depth", compare_channel(label, "depth", cpu.depth, dev.depth, 1, W, tol));
+    if (channels & channel_median_depth) {
+        // The median voxel is the one where T crosses 0.5; where T lands within rounding of 0.5
+        // the two backends may pick neighbouring voxels, so a few pixels may differ by a voxel.
+        ImageTolerance mt = tol;
+        mt.max_outliers = std::max<size_t>(2, cpu.median_depth.size() / 200);
+        mt.outlier_abs = 1e30;
+        add("median", compare_channel(label, "median_depth", cpu.median_depth, dev.median_depth, 1, W, mt));
+    }
     if (channels & channel_normal) add("normal", compare_channel(label, "normal", cpu.normal, dev.normal, 3, W, tol));
     if (channels & channel_feature)
         add("feature", compare_channel(label, "feature", cpu.feature, dev.feature, cpu.feature_dim, W, tol));

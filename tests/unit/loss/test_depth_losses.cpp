@@ -206,3 +206,84 @@ TEST_CASE("pattern consistency loss: hand cases, equal patterns, zero vectors an
     CHECK(pattern_consistency_loss(f.data(), 2, g.data(), 1, none.data(), 2, 1, (double*)nullptr) == 0.0);
     CHECK_THROWS_AS(pattern_consistency_loss(f.data(), 0, g.data(), 1, nullptr, 2, 1, (double*)nullptr), langsvr::Error);
 }
+
+TEST_CASE("normals from depth: a plane's analytic depth map gives the plane normal, facing the camera") {
+    using namespace langsvr;
+    std::mt19937_64 rng(17);
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    for (int trial = 0; trial < 6; ++trial) {
+        CAPTURE(trial);
+        // A camera looking at the origin from a random direction, and a random plane through a
+        // point in front of it, tilted at most ~60 degrees from facing the camera.
+        const Vec3d eye = normalized(Vec3d{u(rng), u(rng), u(rng)}) * 3.0;
+        const Camera cam = Camera::look_at(eye, {0, 0, 0}, {0, 0, 1}, 40 + trial * 3, 30 + trial, 1.0);
+        Vec3d n = normalized(normalized(eye) + Vec3d{u(rng), u(rng), u(rng)} * 0.5);
+        if (trial % 2) n = -n;  // either orientation in, the camera-facing one out
+        const Vec3d on_plane = Vec3d{u(rng), u(rng), u(rng)} * 0.2;
+        std::vector<float> depth(size_t(cam.width) * cam.height);
+        for (int y = 0; y < cam.height; ++y)
+            for (int x = 0; x < cam.width; ++x) {
+                // z-depth where the pixel's ray meets the plane: dot(n, o + R d z - p0) = 0.
+                const Vec3d d = cam.to_world_direction(cam.camera_direction(x + 0.5, y + 0.5));
+                depth[size_t(y) * cam.width + x] = float(dot(n, on_plane - cam.position) / dot(n, d));
+            }
+        depth[size_t(5) * cam.width + 7] = 0;  // a hole: it and its 4 neighbours get no normal
+        const std::vector<float> normals = normals_from_depth(depth.data(), cam);
+        const Vec3d facing = dot(n, cam.position - on_plane) > 0 ? n : -n;
+        int checked = 0;
+        for (int y = 0; y < cam.height; ++y)
+            for (int x = 0; x < cam.width; ++x) {
+                const float* m = &normals[(size_t(y) * cam.width + x) * 3];
+                const bool border = x == 0 || y == 0 || x == cam.width - 1 || y == cam.height - 1;
+                const bool near_hole = std::abs(x - 7) + std::abs(y - 5) <= 1;
+                if (border || near_hole) {
+                    CHECK((m[0] == 0 && m[1] == 0 && m[2] == 0));
+                    continue;
+                }
+                const double c = m[0] * facing.x + m[1] * facing.y + m[2] * facing.z;
+                CHECK(c > 1 - 1e-5);
+                ++checked;
+            }
+        CHECK(checked == (cam.width - 2) * (cam.height - 2) - 5);
+    }
+}
+
+TEST_CASE("depth-normal loss: value equals mean(1 - <N_r, N_d>) over targeted pixels, gradient matches finite differences") {
+    std::mt19937_64 rng(23);
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    for (int trial = 0; trial < 4; ++trial) {
+        const size_t pixels = 40 + size_t(trial) * 13;
+        std::vector<double> rendered(pixels * 3);
+        std::vector<float> target(pixels * 3, 0.0f);
+        double expected = 0;
+        int count = 0;
+        for (size_t p = 0; p < pixels; ++p) {
+            for (int c = 0; c < 3; ++c) rendered[p * 3 + c] = 0.6 * u(rng);
+            if (rng() % 4 == 0) continue;  // no target here
+            double t[3] = {u(rng), u(rng), u(rng)};
+            const double len = std::sqrt(t[0] * t[0] + t[1] * t[1] + t[2] * t[2]);
+            for (int c = 0; c < 3; ++c) target[p * 3 + c] = float(t[c] / len);
+            expected += 1 - (rendered[p * 3] * double(target[p * 3]) + rendered[p * 3 + 1] * double(target[p * 3 + 1]) +
+                             rendered[p * 3 + 2] * double(target[p * 3 + 2]));
+            ++count;
+        }
+        expected /= count;
+        const double weight = 0.25 + trial;
+        std::vector<double> grad(pixels * 3, 0.0);
+        CHECK(depth_normal_loss(rendered.data(), target.data(), pixels, grad.data(), weight) ==
+              doctest::Approx(expected).epsilon(1e-12));
+        for (size_t i = 0; i < pixels * 3; i += 5) {
+            const double h = 1e-6, saved = rendered[i];
+            rendered[i] = saved + h;
+            const double lp = depth_normal_loss(rendered.data(), target.data(), pixels, (double*)nullptr);
+            rendered[i] = saved - h;
+            const double lm = depth_normal_loss(rendered.data(), target.data(), pixels, (double*)nullptr);
+            rendered[i] = saved;
+            CHECK(std::abs(weight * (lp - lm) / (2 * h) - grad[i]) <= 1e-6);
+        }
+    }
+    std::vector<double> n(6, 0.5), g(6, 0.0);
+    const std::vector<float> none(6, 0.0f);
+    CHECK(depth_normal_loss(n.data(), none.data(), 2, g.data()) == 0.0);  // no target: no loss, no gradient
+    CHECK(g == std::vector<double>(6, 0.0));
+}

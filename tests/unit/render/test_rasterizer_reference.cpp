@@ -17,7 +17,7 @@ using namespace langsvr::raster;
 namespace {
 
 struct MarchedPixel {
-    double rgb[3] = {0, 0, 0}, depth = 0, normal[3] = {0, 0, 0}, conf = 0, trans = 1;
+    double rgb[3] = {0, 0, 0}, depth = 0, median_depth = 0, normal[3] = {0, 0, 0}, conf = 0, trans = 1;
     std::vector<double> feature;
 };
 
@@ -63,6 +63,7 @@ MarchedPixel march(const Grid& grid, const test::RandomParams& p, const Camera& 
                 out.normal[c] += w * n[c];
             }
             out.depth += w * 0.5 * (a + b) / len;
+            if (out.trans > 0.5 && out.trans * (1 - alpha) <= 0.5) out.median_depth = 0.5 * (a + b) / len;
             out.conf += w * p.confidence[size_t(v)];
             for (int c = 0; c < p.feature_dim; ++c) out.feature[c] += w * p.feature[size_t(v) * p.feature_dim + c];
             out.trans *= 1 - alpha;
@@ -74,12 +75,13 @@ MarchedPixel march(const Grid& grid, const test::RandomParams& p, const Camera& 
     return out;
 }
 
-void compare_with_marcher(const Grid& grid, const test::RandomParams& p, const Camera& cam, const RenderSettings& s) {
+/// Returns how many pixels have a median depth (their T falls to 0.5).
+int compare_with_marcher(const Grid& grid, const test::RandomParams& p, const Camera& cam, const RenderSettings& s) {
     RenderResult<double> r;
-    const uint32_t all = channel_rgb | channel_depth | channel_normal | channel_feature | channel_confidence;
+    const uint32_t all = channel_rgb | channel_depth | channel_median_depth | channel_normal | channel_feature | channel_confidence;
     render_forward(grid, p.view(), cam, s, all, r);
     double max_err = 0;
-    int covered = 0;
+    int covered = 0, with_median = 0;
     for (int py = 0; py < cam.height; ++py)
         for (int px = 0; px < cam.width; ++px) {
             const size_t pix = size_t(py) * cam.width + px;
@@ -91,17 +93,21 @@ void compare_with_marcher(const Grid& grid, const test::RandomParams& p, const C
                 err(m.normal[c], r.normal[pix * 3 + c]);
             }
             err(m.depth, r.depth[pix]);
+            err(m.median_depth, r.median_depth[pix]);
+            with_median += m.median_depth > 0;
             err(m.conf, r.confidence[pix]);
             err(m.trans, r.transmittance[pix]);
             for (int c = 0; c < p.feature_dim; ++c) err(m.feature[c], r.feature[pix * p.feature_dim + c]);
         }
     CHECK(covered > cam.width * cam.height / 4);  // the view really sees the scene
     CHECK(max_err < 1e-9);
+    return with_median;
 }
 
 }  // namespace
 
 TEST_CASE("rasterizer equals a brute-force ray marcher on random mixed-level scenes") {
+    int with_median = 0;
     for (uint64_t seed : {1ull, 2ull, 3ull, 4ull}) {
         CAPTURE(seed);
         std::mt19937_64 rng(seed);
@@ -114,8 +120,9 @@ TEST_CASE("rasterizer equals a brute-force ray marcher on random mixed-level sce
         s.samples_per_voxel = int(seed % 3) + 1;
         s.use_background = seed % 2 == 0;
         s.background = {1, 1, 1};
-        compare_with_marcher(grid, p, test::random_camera(rng, 40, 30), s);
+        with_median += compare_with_marcher(grid, p, test::random_camera(rng, 40, 30), s);
     }
+    CHECK(with_median > 100);  // the median depth was compared where it exists
 }
 
 TEST_CASE("rasterizer equals the marcher with the camera inside the grid (near-plane clipping)") {
