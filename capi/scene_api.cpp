@@ -15,9 +15,10 @@ using namespace langsvr;
 namespace {
 
 constexpr size_t kSceneInfoV1 = sizeof(langsvr_scene_info);
-constexpr size_t kRenderBuffersV1 = sizeof(langsvr_render_buffers);
+// The first layout ended at `alpha`; `median_depth` came with LANGSVR_CHANNEL_MEDIAN_DEPTH.
+constexpr size_t kRenderBuffersV1 = offsetof(langsvr_render_buffers, median_depth);
 constexpr uint32_t kKnownChannels = LANGSVR_CHANNEL_RGB | LANGSVR_CHANNEL_DEPTH | LANGSVR_CHANNEL_NORMAL | LANGSVR_CHANNEL_FEATURE |
-                                    LANGSVR_CHANNEL_CONFIDENCE | LANGSVR_CHANNEL_ALPHA;
+                                    LANGSVR_CHANNEL_CONFIDENCE | LANGSVR_CHANNEL_ALPHA | LANGSVR_CHANNEL_MEDIAN_DEPTH;
 
 }  // namespace
 
@@ -117,7 +118,8 @@ LANGSVR_API langsvr_status langsvr_render(const langsvr_scene* scene, const lang
         const char* name;
     } wanted[] = {{LANGSVR_CHANNEL_RGB, b.rgb, "rgb"},           {LANGSVR_CHANNEL_DEPTH, b.depth, "depth"},
                   {LANGSVR_CHANNEL_NORMAL, b.normal, "normal"},  {LANGSVR_CHANNEL_FEATURE, b.feature, "feature"},
-                  {LANGSVR_CHANNEL_CONFIDENCE, b.confidence, "confidence"}, {LANGSVR_CHANNEL_ALPHA, b.alpha, "alpha"}};
+                  {LANGSVR_CHANNEL_CONFIDENCE, b.confidence, "confidence"}, {LANGSVR_CHANNEL_ALPHA, b.alpha, "alpha"},
+                  {LANGSVR_CHANNEL_MEDIAN_DEPTH, b.median_depth, "median_depth"}};
     for (const auto& w : wanted)
         if ((b.channels & w.bit) && !w.buffer)
             return capi::fail(LANGSVR_ERROR_INVALID_ARGUMENT, fmt::format("langsvr_render: the {} channel is requested but its buffer is NULL", w.name),
@@ -132,6 +134,7 @@ LANGSVR_API langsvr_status langsvr_render(const langsvr_scene* scene, const lang
     if (b.channels & LANGSVR_CHANNEL_NORMAL) channels |= raster::channel_normal;
     if (b.channels & LANGSVR_CHANNEL_FEATURE) channels |= raster::channel_feature;
     if (b.channels & LANGSVR_CHANNEL_CONFIDENCE) channels |= raster::channel_confidence;
+    if (b.channels & LANGSVR_CHANNEL_MEDIAN_DEPTH) channels |= raster::channel_median_depth;
     raster::RenderResult<float> r;
     raster::render_forward(vs.grid, params_of(vs), cam, render_settings_for(vs), channels, r);
     const size_t pixels = size_t(cam.width) * cam.height;
@@ -144,6 +147,7 @@ LANGSVR_API langsvr_status langsvr_render(const langsvr_scene* scene, const lang
         for (size_t i = 0; i < pixels; ++i) b.confidence[i] = float(loss::sigmoid(double(r.confidence[i])));
     if (b.channels & LANGSVR_CHANNEL_ALPHA)
         for (size_t i = 0; i < pixels; ++i) b.alpha[i] = 1.0f - r.transmittance[i];
+    if (b.channels & LANGSVR_CHANNEL_MEDIAN_DEPTH) std::copy_n(r.median_depth.data(), pixels, b.median_depth);
     return LANGSVR_OK;
     LANGSVR_API_END(scene ? scene->context : nullptr)
 }

@@ -175,6 +175,7 @@ LANGSVR_API langsvr_status langsvr_scene_get_camera(const langsvr_scene* scene, 
 #define LANGSVR_CHANNEL_FEATURE (1u << 3)
 #define LANGSVR_CHANNEL_CONFIDENCE (1u << 4)
 #define LANGSVR_CHANNEL_ALPHA (1u << 5)
+#define LANGSVR_CHANNEL_MEDIAN_DEPTH (1u << 6) /**< needs the median_depth field of langsvr_render_buffers */
 
 /** Caller-owned output images, row-major, top row first. A buffer is required for every
  *  requested channel and ignored otherwise. */
@@ -187,6 +188,10 @@ typedef struct langsvr_render_buffers {
     float* feature;         /**< [height, width, feature_dim] latent features */
     float* confidence;      /**< [height, width] sigmoid of the composited confidence, in (0,1) */
     float* alpha;           /**< [height, width] opacity 1 - transmittance */
+    /** [height, width] z-depth of the voxel where the transmittance falls to 0.5 (0 where it
+     *  never does). Appended to the first layout: a caller built with the shorter struct still works
+     *  but cannot ask for this channel. */
+    float* median_depth;
 } langsvr_render_buffers;
 
 /** Renders `camera` into `buffers`. Thread safety: concurrent calls on one scene are safe. */

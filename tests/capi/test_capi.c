@@ -6,6 +6,7 @@
  * Exits 0 when every check passes; prints each failed check with its file and line. */
 #define _POSIX_C_SOURCE 200809L
 
+#include <stddef.h>
 #include <math.h>
 #include <pthread.h>
 #include <stdio.h>
@@ -371,7 +372,7 @@ static void test_round_trip_and_query(void) {
     langsvr_query_result* plain = NULL;
     langsvr_render_buffers rb;
     char path[1200];
-    float *rgb1, *rgb2;
+    float *rgb1, *rgb2, *alpha, *median;
     const float* map;
     const uint8_t* mask;
     const float* voxel_rel;
@@ -420,6 +421,26 @@ static void test_round_trip_and_query(void) {
     CHECK(memcmp(rgb1, rgb2, pixels * 3 * sizeof(float)) == 0);
     for (k = 0; k < pixels * 3; ++k) in_range &= rgb1[k] >= 0.0f && rgb1[k] <= 1.0f;
     CHECK(in_range);
+
+    /* Median depth: positive exactly where the opacity reaches 0.5. A caller of the first, shorter
+     * layout cannot ask for it (its struct has no median_depth buffer). */
+    alpha = (float*)calloc(pixels, sizeof(float));
+    median = (float*)calloc(pixels, sizeof(float));
+    REQUIRE(alpha && median);
+    memset(&rb, 0, sizeof rb);
+    rb.struct_size = sizeof rb;
+    rb.channels = LANGSVR_CHANNEL_ALPHA | LANGSVR_CHANNEL_MEDIAN_DEPTH;
+    rb.alpha = alpha;
+    rb.median_depth = median;
+    CHECK_OK(langsvr_render(scene, &cam, &rb));
+    in_range = 1;
+    for (k = 0; k < pixels; ++k) in_range &= (median[k] > 0.0f) == (alpha[k] >= 0.5f);
+    CHECK(in_range);
+    rb.struct_size = (uint32_t)offsetof(langsvr_render_buffers, median_depth);
+    CHECK_STATUS(langsvr_render(scene, &cam, &rb), LANGSVR_ERROR_INVALID_ARGUMENT);
+    CHECK(strstr(langsvr_last_error(), "median_depth") != NULL);
+    free(alpha);
+    free(median);
 
     /* Render argument checks. */
     memset(&rb, 0, sizeof rb);

@@ -47,8 +47,9 @@ commands:
           renders of held-out views and prints held-out PSNR/SSIM. --set overrides one
           training option of the dataset's preset (names: include/langsvr/train/train_options_io.h).
   render  --scene FILE (.lsvr or .ckpt) --data SPEC --out DIR [--split test|train] [--view I]
-          [--channels rgb,depth,normal,alpha]
-          Renders views of the dataset: PNG for RGB and alpha, EXR for depth and normal.
+          [--channels rgb,depth,median-depth,normal,feature,alpha]
+          Renders views of the dataset: PNG for RGB and alpha, EXR for depth, median depth,
+          normal and the latent feature map (one EXR channel per feature).
   eval    --scene FILE --data SPEC [--split test|train]
           PSNR and SSIM on the held-out views (every 8th in file-name order).
   query   --scene FILE.lsvr --text TEXT [--camera I] [--out DIR] [--threshold R]
@@ -190,12 +191,16 @@ int cmd_render(int argc, char** argv) {
         const std::string c = channels.substr(pos, comma == std::string::npos ? std::string::npos : comma - pos);
         if (c == "rgb") mask |= raster::channel_rgb;
         else if (c == "depth") mask |= raster::channel_depth;
+        else if (c == "median-depth") mask |= raster::channel_median_depth;
         else if (c == "normal") mask |= raster::channel_normal;
+        else if (c == "feature") mask |= raster::channel_feature;
         else if (c == "alpha") alpha = true;
-        else throw Error(Status::invalid_argument, "unknown channel '" + c + "' (use rgb, depth, normal, alpha)");
+        else throw Error(Status::invalid_argument, "unknown channel '" + c + "' (use rgb, depth, median-depth, normal, feature, alpha)");
         if (comma == std::string::npos) break;
         pos = comma + 1;
     }
+    if ((mask & raster::channel_feature) && scene.fields.feature_dim == 0)
+        throw Error(Status::invalid_argument, args.require("scene") + ": the feature channel is asked for but the scene has no language features");
     const fs::path out = args.require("out");
     fs::create_directories(out);
     const int only = int(args.get_int("view", -1, -1));
@@ -215,7 +220,9 @@ int cmd_render(int argc, char** argv) {
         };
         if (mask & raster::channel_rgb) write_png(stem + "_rgb.png", to_image8(image_of(r.rgb, 3)));
         if (mask & raster::channel_depth) write_exr(stem + "_depth.exr", image_of(r.depth, 1));
+        if (mask & raster::channel_median_depth) write_exr(stem + "_median_depth.exr", image_of(r.median_depth, 1));
         if (mask & raster::channel_normal) write_exr(stem + "_normal.exr", image_of(r.normal, 3));
+        if (mask & raster::channel_feature) write_exr(stem + "_feature.exr", image_of(r.feature, r.feature_dim));
         if (alpha) {
             ImageF a(cam.width, cam.height, 1);
             for (size_t p = 0; p < a.data.size(); ++p) a.data[p] = 1.0f - r.transmittance[p];

@@ -621,6 +621,7 @@ CHANNELS: Dict[str, int] = {
     "feature": _ffi.LANGSVR_CHANNEL_FEATURE,
     "confidence": _ffi.LANGSVR_CHANNEL_CONFIDENCE,
     "alpha": _ffi.LANGSVR_CHANNEL_ALPHA,
+    "median_depth": _ffi.LANGSVR_CHANNEL_MEDIAN_DEPTH,
 }
 
 
@@ -720,7 +721,8 @@ class Scene(_Handle):
         Channels (see :data:`CHANNELS`): ``"rgb"`` (H, W, 3) linear in [0, 1] with the
         background; ``"depth"`` (H, W) z-depth, 0 where empty; ``"normal"`` (H, W, 3) world
         space; ``"feature"`` (H, W, feature_dim) language latents; ``"confidence"`` (H, W) in
-        (0, 1); ``"alpha"`` (H, W) opacity.
+        (0, 1); ``"alpha"`` (H, W) opacity; ``"median_depth"`` (H, W) z-depth where the
+        transmittance falls to 0.5, 0 where it never does.
         """
         if isinstance(channels, str):
             channels = (channels,)
@@ -744,6 +746,7 @@ class Scene(_Handle):
             "feature": (h_, w_, feature_dim),
             "confidence": (h_, w_),
             "alpha": (h_, w_),
+            "median_depth": (h_, w_),
         }
         out = {n: np.empty(shapes[n], dtype=np.float32) for n in names}
         buffers = _ffi.langsvr_render_buffers()

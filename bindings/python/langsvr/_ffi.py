@@ -81,6 +81,7 @@ LANGSVR_CHANNEL_NORMAL = 1 << 2
 LANGSVR_CHANNEL_FEATURE = 1 << 3
 LANGSVR_CHANNEL_CONFIDENCE = 1 << 4
 LANGSVR_CHANNEL_ALPHA = 1 << 5
+LANGSVR_CHANNEL_MEDIAN_DEPTH = 1 << 6
 
 
 # ---- opaque handles ---------------------------------------------------------------------------
@@ -171,6 +172,7 @@ class langsvr_render_buffers(Structure):
         ("feature", POINTER(c_float)),
         ("confidence", POINTER(c_float)),
         ("alpha", POINTER(c_float)),
+        ("median_depth", POINTER(c_float)),
     ]
 
 

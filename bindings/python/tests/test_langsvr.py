@@ -427,7 +427,7 @@ class TestRender(Base):
         scene = shared_scene()
         info = scene.info
         cam = scene.camera(0)
-        out = scene.render(cam, ("rgb", "depth", "normal", "feature", "confidence", "alpha"))
+        out = scene.render(cam, ("rgb", "depth", "normal", "feature", "confidence", "alpha", "median_depth"))
         h, w = cam.height, cam.width
         shapes = {
             "rgb": (h, w, 3),
@@ -436,6 +436,7 @@ class TestRender(Base):
             "feature": (h, w, info.feature_dim),
             "confidence": (h, w),
             "alpha": (h, w),
+            "median_depth": (h, w),
         }
         self.assertEqual(list(out), list(shapes))
         for name, shape in shapes.items():
@@ -446,6 +447,8 @@ class TestRender(Base):
         self.assertTrue(((out["alpha"] >= 0) & (out["alpha"] <= 1)).all())
         self.assertTrue(((out["confidence"] > 0) & (out["confidence"] < 1)).all())
         self.assertTrue((out["depth"] >= 0).all())
+        # The median depth exists exactly where the opacity reaches 0.5.
+        np.testing.assert_array_equal(out["median_depth"] > 0, out["alpha"] >= 0.5)
         # A single channel by name; the default is rgb.
         self.assertEqual(list(scene.render(cam, "depth")), ["depth"])
         np.testing.assert_array_equal(scene.render(cam)["rgb"], out["rgb"])

@@ -167,10 +167,10 @@ TEST_CASE("langsvr render writes PNG and EXR files for every channel") {
     REQUIRE(t.result.code == 0);
     TempDir dir;
     const std::string out = dir.file("renders");
-    const CliResult r = run_cli("render --scene '" + t.ckpt + "' " + kData + " --channels rgb,depth,normal,alpha --out '" + out + "'");
+    const CliResult r = run_cli("render --scene '" + t.ckpt + "' " + kData + " --channels rgb,depth,median-depth,normal,feature,alpha --out '" + out + "'");
     CHECK(r.code == 0);
     const fs::path stem = fs::path(out) / "test_000";
-    for (const char* suffix : {"_rgb.png", "_depth.exr", "_normal.exr", "_alpha.png"}) {
+    for (const char* suffix : {"_rgb.png", "_depth.exr", "_median_depth.exr", "_normal.exr", "_feature.exr", "_alpha.png"}) {
         CAPTURE(suffix);
         const std::string file = stem.string() + suffix;
         REQUIRE(fs::is_regular_file(file));
@@ -180,6 +180,8 @@ TEST_CASE("langsvr render writes PNG and EXR files for every channel") {
     }
     CHECK(read_image_float(stem.string() + "_depth.exr").channels == 1);
     CHECK(read_image_float(stem.string() + "_normal.exr").channels == 3);
+    CHECK(read_image_float(stem.string() + "_median_depth.exr").channels == 1);
+    CHECK(read_image_float(stem.string() + "_feature.exr").channels == 32);  // the synth preset's latent size
     // The RGB render is the same image train wrote for the held-out view.
     CHECK(read_image8(stem.string() + "_rgb.png").data == read_image8((fs::path(t.out) / "test_000.png").string()).data);
     // Depth is positive where the room is seen (it is enclosed: everywhere, once trained).
