@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "langsvr/render/voxel_math.h"
 #include "langsvr/util/parallel.h"
 
 namespace langsvr {
@@ -297,6 +298,17 @@ VoxelScene initialize_scene(const SceneBounds& bounds, const std::vector<Camera>
     scene.grid.assign(std::move(paths), std::move(levels));
     reset_fields(scene, options.feature_dim);
     return scene;
+}
+
+std::array<uint8_t, 3> voxel_base_color8(const VoxelScene& scene, size_t v) {
+    std::array<uint8_t, 3> rgb{};
+    for (int ch = 0; ch < 3; ++ch) {
+        double c = 0.5 + raster::kShC0 * double(scene.fields.sh[v * size_t(kShCoefficients) * 3 + size_t(ch)]);
+        if (!(c >= 0.0)) c = 0.0;  // also maps NaN to 0
+        if (c > 1.0) c = 1.0;
+        rgb[size_t(ch)] = uint8_t(std::lround(c * 255.0));
+    }
+    return rgb;
 }
 
 }  // namespace langsvr

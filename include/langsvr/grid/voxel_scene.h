@@ -3,6 +3,7 @@
 /// @brief The trainable scene: the grid plus its four fields in structure-of-arrays storage.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <vector>
 
@@ -73,5 +74,9 @@ VoxelScene initialize_scene(const SceneBounds& bounds, const std::vector<Camera>
 /// Largest screen footprint in pixels of each voxel over the cameras (0: seen by none), the
 /// quantity that drives visibility filtering, background refinement and subdivision limits.
 std::vector<float> max_screen_footprint(const Grid& grid, const std::vector<Camera>& cameras, double near_plane = 0.02);
+
+/// The 8-bit view-independent colour of voxel v, from its SH DC term:
+/// round(255 * clamp(0.5 + C0 * sh_dc, 0, 1)) per channel (NaN gives 0). Exports use it.
+std::array<uint8_t, 3> voxel_base_color8(const VoxelScene& scene, size_t v);
 
 }  // namespace langsvr
