@@ -1,6 +1,7 @@
 // SPDX-License-Identifier: Apache-2.0
 // Depth priors and geometry features per view, from .npy, .exr and .png files.
 #include "langsvr/io/view_priors.h"
+#include "langsvr/util/files.h"
 
 #include <fmt/format.h>
 
@@ -20,12 +21,6 @@ namespace {
 
 constexpr int64_t kMaxSide = 65535;
 constexpr int64_t kMaxChannels = 4096;
-
-std::string lower_extension(const std::string& path) {
-    std::string e = fs::path(path).extension().string();
-    std::transform(e.begin(), e.end(), e.begin(), [](unsigned char c) { return char(std::tolower(c)); });
-    return e;
-}
 
 std::string shape_text(const std::vector<int64_t>& s) {
     std::string t;

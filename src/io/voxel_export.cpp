@@ -158,12 +158,6 @@ void append_bytes(std::vector<uint8_t>& out, const T* data, size_t count) {
     out.insert(out.end(), p, p + count * sizeof(T));
 }
 
-std::string lower_extension(const std::string& path) {
-    std::string ext = std::filesystem::path(path).extension().string();
-    for (char& ch : ext) ch = char(std::tolower(static_cast<unsigned char>(ch)));
-    return ext;
-}
-
 std::string base64(const std::vector<uint8_t>& bytes) {
     static constexpr char kAlphabet[] = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
     std::string out;

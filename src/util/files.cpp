@@ -3,6 +3,7 @@
 
 #include <fmt/format.h>
 
+#include <cctype>
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
@@ -75,6 +76,12 @@ std::vector<uint8_t> read_file_bytes(const std::string& path) {
 std::string read_file_text(const std::string& path) {
     const auto bytes = read_file_bytes(path);
     return std::string(bytes.begin(), bytes.end());
+}
+
+std::string lower_extension(const std::string& path) {
+    std::string e = std::filesystem::path(path).extension().string();
+    for (char& c : e) c = char(std::tolower(static_cast<unsigned char>(c)));
+    return e;
 }
 
 }  // namespace langsvr

@@ -15,12 +15,15 @@
 #include "commands.h"
 #include "langsvr/image.h"
 #include "langsvr/io/lsvr_file.h"
+#include "langsvr/io/mesh_io.h"
 #include "langsvr/language/text_encoder.h"
+#include "langsvr/mesh/scene_mesh.h"
 #include "langsvr/query/scene_query.h"
 #include "langsvr/render/rasterizer.h"
 #include "langsvr/train/data_source.h"
 #include "langsvr/train/train_options_io.h"
 #include "langsvr/train/trainer.h"
+#include "langsvr/util/files.h"
 
 namespace fs = std::filesystem;
 using namespace langsvr;
@@ -59,6 +62,15 @@ commands:
           query_voxels.ply (points), query_voxels.glb (boxes, one node per instance),
           query_relevancy.png/.exr and query_mask.png. Scenes trained on
           CLIP features need --clip-model (a file from scripts/convert_clip_weights.py).
+  mesh    --scene FILE (.lsvr or .ckpt) --out FILE (.glb, .gltf or .ply) [--data SPEC]
+          [--query TEXT] [--clip-model FILE] [--band B] [--all-voxels]
+          Extracts the surface: the median depth of every stored camera (or of --data's
+          training views) fused into a TSDF at the grid points, then marching cubes in each
+          voxel; vertex colours from the voxels. With --query, vertices carry the query's
+          relevancy and object label, and the mesh is split into one part per matching
+          object ("instance_0" is the best) plus "rest" (glTF nodes; PLY keeps the labels).
+          --band is the TSDF truncation in world units (default 5 finest voxels);
+          --all-voxels also meshes the background shells of unbounded scenes.
   eval-ovs --scene FILE.lsvr --labels DIR [--cameras FILE] [--clip-model FILE] [--json FILE]
           [--verbose]   (repeat --scene/--labels[/--cameras] for several scenes)
           The LERF-OVS protocol (LangSplat's): every category of every label file in DIR is
@@ -293,6 +305,54 @@ int cmd_query(int argc, char** argv) {
     return 0;
 }
 
+int cmd_mesh(int argc, char** argv) {
+    const cli::Args args(argc, argv, 2,
+                         {.values = with(kDataValues, {"scene", "out", "query", "clip-model", "band"}),
+                          .flags = with(kDataFlags, {"all-voxels"})});
+    const std::string scene_path = args.require("scene"), out_path = args.require("out");
+    const std::string ext = lower_extension(out_path);
+    if (ext != ".glb" && ext != ".gltf" && ext != ".ply")
+        throw Error(Status::invalid_argument, fmt::format("--out {}: the extension must be .glb, .gltf or .ply", out_path));
+    const Scene scene = load_scene(scene_path);
+    if (args.has("query") && !scene.language)
+        throw Error(Status::invalid_argument, scene_path + ": --query needs a scene with language features (this one is RGB-only)");
+    std::vector<Camera> cameras;
+    if (args.has("data")) {
+        for (const View& v : load_data(args).train) cameras.push_back(v.camera);
+    } else {
+        for (const SceneCamera& c : scene.cameras) cameras.push_back(c.camera);
+        if (cameras.empty())
+            throw Error(Status::invalid_argument, scene_path + ": the scene stores no cameras to fuse; give --data with its training views");
+    }
+    SceneMeshOptions o;
+    o.tsdf.band = args.get_double("band", 0.0);
+    o.inside_only = !args.flag("all-voxels");
+    const auto start = std::chrono::steady_clock::now();
+    const SceneMesh mesh = extract_scene_mesh(scene.voxels, cameras, o, [](size_t done, size_t total, const char* stage) {
+        if (std::string(stage) == "render" && done != total && done % 8 != 0) return;
+        fmt::print("\r  {} {}/{}", std::string(stage) == "render" ? "median depth of view" : "fused and meshed", done, total);
+        std::fflush(stdout);
+    });
+    fmt::print("\n  {} vertices, {} triangles from {} views in {:.1f} s\n", mesh.mesh.num_vertices(), mesh.mesh.num_triangles(),
+               cameras.size(), std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+    std::vector<MeshPart> parts;
+    if (args.has("query")) {
+        TextEncoderSettings text_settings;
+        text_settings.clip_model_path = args.get("clip-model", "");
+        const auto encoder = make_text_encoder(scene.language->text_encoder, text_settings);
+        const std::string text = args.get("query");
+        const query::SceneQueryResult r = query::query_scene(scene, query::embed_text(*encoder, text), {});
+        parts = query_mesh_parts(mesh, r, true);
+        for (const MeshPart& part : parts)
+            fmt::print("  \"{}\" {}: {} triangles\n", text, part.name, part.mesh.num_triangles());
+    } else {
+        parts.push_back({"scene", -1, mesh.mesh});
+    }
+    write_mesh(out_path, parts);
+    fmt::print("wrote {}\n", out_path);
+    return 0;
+}
+
 int cmd_info(int argc, char** argv) {
     const cli::Args args(argc, argv, 2, {.values = {"scene"}});
     const std::string path = args.require("scene");
@@ -333,6 +393,7 @@ int main(int argc, char** argv) {
         if (cmd == "demo") return cli::cmd_demo(argc, argv);
         if (cmd == "train") return cmd_train(argc, argv);
         if (cmd == "render") return cmd_render(argc, argv);
+        if (cmd == "mesh") return cmd_mesh(argc, argv);
         if (cmd == "eval") return cmd_eval(argc, argv);
         if (cmd == "info") return cmd_info(argc, argv);
         if (cmd == "query") return cmd_query(argc, argv);

@@ -19,5 +19,8 @@ void write_file_atomically(const std::string& path, const void* data, size_t siz
 /// Reads a whole file; Error(io_error) naming the file if it cannot be read.
 std::vector<uint8_t> read_file_bytes(const std::string& path);
 std::string read_file_text(const std::string& path);
+/// The extension of `path` with its dot, lower-cased ("scene.GLB" -> ".glb"; "" if none): what
+/// format choices by file name compare against.
+std::string lower_extension(const std::string& path);
 
 }  // namespace langsvr
