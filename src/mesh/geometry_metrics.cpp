@@ -54,7 +54,10 @@ void check_maps(const char* fn, const ImageF& predicted, const ImageF& truth, in
 }
 
 // Exact nearest-neighbour search. Median splits on the widest axis of each node's points; leaves
-// hold up to kLeafSize points. Points are stored in tree order so leaves are contiguous.
+// hold up to kLeafSize points. Points are stored in tree order so leaves are contiguous. Each node
+// keeps the tight box of its points and the search prunes on the distance to that box: it bounds
+// all three axes at once, where the splitting plane alone does not see that a query hovers 1 m
+// off a flat wall (all splits of the wall's points are along the wall) and searches a wide disc.
 class KdTree {
 public:
     explicit KdTree(const std::vector<Vec3f>& points) : m_source(&points) {
@@ -79,10 +82,9 @@ private:
     static constexpr uint32_t kLeafSize = 8;
 
     struct Node {
-        uint32_t begin = 0, end = 0;  ///< leaf: its points; inner: unused
+        std::array<float, 3> lo{}, hi{};  ///< tight bounds of the node's points
+        uint32_t begin = 0, end = 0;      ///< leaf: its points; inner: unused
         int32_t left = -1, right = -1;
-        int axis = 0;
-        float split = 0;
     };
 
     static float coord(const Vec3f& p, int axis) { return axis == 0 ? p.x : (axis == 1 ? p.y : p.z); }
@@ -91,42 +93,50 @@ private:
     int32_t build(std::vector<uint32_t>& order, uint32_t begin, uint32_t end) {
         const int32_t index = int32_t(m_nodes.size());
         m_nodes.push_back(Node{});
-        Vec3f lo = (*m_source)[order[begin]], hi = lo;
-        for (uint32_t i = begin; i < end; ++i) {
-            const Vec3f& p = (*m_source)[order[i]];
-            lo = {std::min(lo.x, p.x), std::min(lo.y, p.y), std::min(lo.z, p.z)};
-            hi = {std::max(hi.x, p.x), std::max(hi.y, p.y), std::max(hi.z, p.z)};
-        }
-        const double ext[3] = {double(hi.x) - lo.x, double(hi.y) - lo.y, double(hi.z) - lo.z};
-        const int axis = ext[0] >= ext[1] && ext[0] >= ext[2] ? 0 : (ext[1] >= ext[2] ? 1 : 2);
-        if (ext[axis] == 0.0) {
+        Node node;
+        for (int k = 0; k < 3; ++k) node.lo[size_t(k)] = node.hi[size_t(k)] = coord((*m_source)[order[begin]], k);
+        for (uint32_t i = begin; i < end; ++i)
+            for (int k = 0; k < 3; ++k) {
+                const float c = coord((*m_source)[order[i]], k);
+                node.lo[size_t(k)] = std::min(node.lo[size_t(k)], c);
+                node.hi[size_t(k)] = std::max(node.hi[size_t(k)], c);
+            }
+        int axis = 0;
+        for (int k = 1; k < 3; ++k)
+            if (double(node.hi[size_t(k)]) - node.lo[size_t(k)] > double(node.hi[size_t(axis)]) - node.lo[size_t(axis)])
+                axis = k;
+        if (node.hi[size_t(axis)] == node.lo[size_t(axis)]) {
             // All points equal: one of them gives the same distance as all, so keep one. This also
             // keeps a pile of duplicates from becoming one huge leaf.
-            m_nodes[size_t(index)].begin = begin;
-            m_nodes[size_t(index)].end = begin + 1;
-            return index;
+            node.begin = begin;
+            node.end = begin + 1;
+        } else if (end - begin <= kLeafSize) {
+            node.begin = begin;
+            node.end = end;
+        } else {
+            // The index breaks ties, so the two halves are the same sets on every standard library.
+            const uint32_t mid = begin + (end - begin) / 2;
+            std::nth_element(order.begin() + begin, order.begin() + mid, order.begin() + end,
+                             [&](uint32_t a, uint32_t b) {
+                                 const float ca = coord((*m_source)[a], axis), cb = coord((*m_source)[b], axis);
+                                 return ca < cb || (ca == cb && a < b);
+                             });
+            node.left = build(order, begin, mid);
+            node.right = build(order, mid, end);
         }
-        if (end - begin <= kLeafSize) {
-            m_nodes[size_t(index)].begin = begin;
-            m_nodes[size_t(index)].end = end;
-            return index;
-        }
-        // The index breaks ties, so the two halves are the same sets on every standard library.
-        const uint32_t mid = begin + (end - begin) / 2;
-        std::nth_element(order.begin() + begin, order.begin() + mid, order.begin() + end, [&](uint32_t a, uint32_t b) {
-            const float ca = coord((*m_source)[a], axis), cb = coord((*m_source)[b], axis);
-            return ca < cb || (ca == cb && a < b);
-        });
-        // Left points have coordinate <= split, right points >= split.
-        const float split = coord((*m_source)[order[mid]], axis);
-        const int32_t left = build(order, begin, mid);
-        const int32_t right = build(order, mid, end);
-        Node& node = m_nodes[size_t(index)];
-        node.left = left;
-        node.right = right;
-        node.axis = axis;
-        node.split = split;
+        m_nodes[size_t(index)] = node;
         return index;
+    }
+
+    // Squared distance from q to a node's box. Rounding is monotone, so it never exceeds the
+    // computed distance to a point inside: pruning on it is exact.
+    static double box_distance_squared(const Node& node, const std::array<double, 3>& q) {
+        double d2 = 0;
+        for (size_t k = 0; k < 3; ++k) {
+            const double d = std::max({double(node.lo[k]) - q[k], 0.0, q[k] - double(node.hi[k])});
+            d2 += d * d;
+        }
+        return d2;
     }
 
     void search(int32_t index, const std::array<double, 3>& q, double& best) const {
@@ -139,17 +149,16 @@ private:
             }
             return;
         }
-        // Every point of the far side is at least |diff| away along the axis (rounding is
-        // monotone, so the computed bound never exceeds a computed distance): pruning is exact.
-        const double diff = q[size_t(node.axis)] - double(node.split);
-        const int32_t near_child = diff <= 0 ? node.left : node.right;
-        const int32_t far_child = diff <= 0 ? node.right : node.left;
-        search(near_child, q, best);
-        if (diff * diff < best) search(far_child, q, best);
+        // Nearer box first, so that the bound on the other one is usually tight already.
+        const double dl = box_distance_squared(m_nodes[size_t(node.left)], q);
+        const double dr = box_distance_squared(m_nodes[size_t(node.right)], q);
+        const int32_t first = dl <= dr ? node.left : node.right, second = dl <= dr ? node.right : node.left;
+        if (std::min(dl, dr) < best) search(first, q, best);
+        if (std::max(dl, dr) < best) search(second, q, best);
     }
 
     const std::vector<Vec3f>* m_source;  ///< the input, during the build only
-    std::vector<Vec3f> m_points;  ///< tree order
+    std::vector<Vec3f> m_points;         ///< tree order
     std::vector<Node> m_nodes;
 };
 
@@ -252,6 +261,9 @@ std::vector<Vec3f> sample_mesh_surface(const TriangleMesh& mesh, size_t count, u
 
 std::vector<double> nearest_distances(const std::vector<Vec3f>& queries, const std::vector<Vec3f>& reference) {
     if (reference.empty()) throw Error(Status::invalid_argument, "nearest_distances: the reference set is empty");
+    if (reference.size() >= (size_t(1) << 32))  // the tree indexes points with 32 bits
+        throw Error(Status::invalid_argument,
+                    fmt::format("nearest_distances: {} reference points, at most 2^32 - 1", reference.size()));
     check_finite("nearest_distances", "reference", reference);
     check_finite("nearest_distances", "query", queries);
     const KdTree tree(reference);

@@ -67,13 +67,13 @@ SurfaceDistance surface_distance(const std::vector<Vec3f>& predicted, const std:
                                  double threshold);
 
 /// For each query, the exact Euclidean distance to its nearest reference point. The search is a
-/// k-d tree over `reference` (median splits, buckets of a few points), walked nearest side first
-/// and pruned by the splitting planes, so the result is exact for any query, far outliers
-/// included, at O(log n) typical cost per query whatever its distance (a uniform grid costs
-/// O((d / cell)^3) cell visits for a query at distance d). Queries run in parallel; each result is
+/// k-d tree over `reference` (median splits, buckets of a few points), walked nearer child first
+/// and pruned by the distance to each node's bounding box, so it is exact for any query, far
+/// outliers included, at roughly logarithmic cost whatever the distance (a uniform grid would
+/// visit O((d / cell)^3) cells for a query at distance d). Queries run in parallel; each result is
 /// a minimum over squared distances computed in double from the float coordinates, so it equals a
-/// brute-force search bit for bit. Throws Error(invalid_argument) if `reference` is empty or a
-/// point of either set is not finite.
+/// brute-force search bit for bit. Throws Error(invalid_argument) if `reference` is empty or has
+/// 2^32 points or more, or a point of either set is not finite.
 std::vector<double> nearest_distances(const std::vector<Vec3f>& queries, const std::vector<Vec3f>& reference);
 
 /// Reference surface points of the analytic scene: the first hit of the ray through the centre of

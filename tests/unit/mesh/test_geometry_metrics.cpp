@@ -172,6 +172,10 @@ TEST_CASE("nearest_distances equals brute force, outliers and empty regions incl
             reference.push_back({p.x + 30.f, p.y - 20.f, p.z + 5.f});
         }
         for (int i = 0; i < 100; ++i) reference.push_back({float(i) * 0.1f, 3.f, -2.f});
+        // A flat patch with queries hovering over it (every split of it is along the patch).
+        for (int i = 0; i < 400; ++i) reference.push_back({float(rng.uniform(5, 7)), float(rng.uniform(5, 7)), 0.5f});
+        for (int i = 0; i < 100; ++i)
+            queries.push_back({float(rng.uniform(4, 8)), float(rng.uniform(4, 8)), float(rng.uniform(0.5, 3))});
         for (int i = 0; i < 50; ++i) reference.push_back(reference[size_t(rng.index(1300))]);
         reference.push_back({1e4f, -3e3f, 2e3f});
         for (int i = 0; i < 400; ++i) queries.push_back(random_point(rng, -1, 1));
