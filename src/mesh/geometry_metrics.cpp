@@ -172,7 +172,8 @@ void check_finite(const char* fn, const char* what, const std::vector<Vec3f>& po
 
 struct CellHash {
     size_t operator()(const std::array<int64_t, 3>& c) const {
-        return size_t(synth::splitmix64(uint64_t(c[0]) ^ synth::splitmix64(uint64_t(c[1]) ^ synth::splitmix64(uint64_t(c[2])))));
+        const uint64_t h = synth::splitmix64(uint64_t(c[1]) ^ synth::splitmix64(uint64_t(c[2])));
+        return size_t(synth::splitmix64(uint64_t(c[0]) ^ h));
     }
 };
 
@@ -306,7 +307,8 @@ SurfaceDistance surface_distance(const std::vector<Vec3f>& predicted, const std:
 std::vector<Vec3f> sample_visible_surface(const synth::ProceduralScene& scene, const std::vector<Camera>& cameras,
                                           int stride, double min_spacing) {
     if (stride < 1)
-        throw Error(Status::invalid_argument, fmt::format("sample_visible_surface: stride must be >= 1, got {}", stride));
+        throw Error(Status::invalid_argument,
+                    fmt::format("sample_visible_surface: stride must be >= 1, got {}", stride));
     if (!(min_spacing >= 0) || !std::isfinite(min_spacing))
         throw Error(Status::invalid_argument,
                     fmt::format("sample_visible_surface: min_spacing must be >= 0 and finite, got {}", min_spacing));
@@ -341,7 +343,8 @@ std::vector<Vec3f> sample_visible_surface(const synth::ProceduralScene& scene, c
     seen.reserve(samples.size());
     std::vector<Vec3f> thinned;
     for (const Vec3f& p : samples) {
-        const std::array<int64_t, 3> cell{int64_t(std::floor(p.x / min_spacing)), int64_t(std::floor(p.y / min_spacing)),
+        const std::array<int64_t, 3> cell{int64_t(std::floor(p.x / min_spacing)),
+                                          int64_t(std::floor(p.y / min_spacing)),
                                           int64_t(std::floor(p.z / min_spacing))};
         if (seen.insert(cell).second) thinned.push_back(p);
     }

@@ -273,7 +273,8 @@ Image8 side_by_side(const Image8& left, const Image8& right, int gap, uint8_t fi
                                 left.width, left.height, left.channels, right.width, right.height, right.channels,
                                 gap));
     for (const Image8* image : {&left, &right})
-        if (image->width < 0 || image->height < 0 || image->data.size() != image->num_pixels() * size_t(image->channels))
+        if (image->width < 0 || image->height < 0 ||
+            image->data.size() != image->num_pixels() * size_t(image->channels))
             throw Error(Status::invalid_argument,
                         fmt::format("side_by_side: data size {} does not match {}x{}x{}", image->data.size(),
                                     image->width, image->height, image->channels));

@@ -6,10 +6,11 @@
 /// Rasterization contract, shared by every function here:
 ///  - A pixel (x, y) is sampled at its centre (x + 0.5, y + 0.5) only (no anti-aliasing).
 ///  - Projected vertices are snapped to 1/256 pixel and the coverage test is done in exact integer
-///    arithmetic with a tie rule equivalent to the top-left rule: a pixel centre on an edge
-///    shared by two triangles belongs to exactly one of them, one on a vertex shared by a fan of
-///    triangles to exactly one triangle of the fan. So a watertight mesh shows no gaps and no
-///    double hits along its edges.
+///    arithmetic with a tie rule equivalent to the top-left rule (a centre exactly on an edge
+///    counts as inside the triangle it would enter if moved an infinitesimal step right and an
+///    even smaller step down): a pixel centre on an edge shared by two triangles on either side
+///    belongs to exactly one of them, one on a vertex inside a fan of triangles to exactly one of
+///    the fan. So a watertight mesh shows no gaps and no double hits along its edges.
 ///  - Depth is perspective-correct: 1/z is interpolated with screen-space barycentrics of the
 ///    unsnapped projections, which gives the z-depth of the triangle's plane along the pixel's
 ///    centre ray.

@@ -406,7 +406,8 @@ TEST_CASE("sample_visible_surface points lie on the surfaces the cameras see") {
         // The first camera's first row, pixel by pixel.
         const Camera& c0 = cameras[0];
         for (int i = 0; i < 14; ++i) {
-            const auto hit = scene.trace(c0.position, c0.to_world_direction(c0.camera_direction(i * stride + 0.5, 0.5)));
+            const Vec3d dir = c0.to_world_direction(c0.camera_direction(i * stride + 0.5, 0.5));
+            const auto hit = scene.trace(c0.position, dir);
             REQUIRE(hit);
             CHECK(norm(Vec3d(samples[size_t(i)]) - hit->position) < 1e-5);
         }

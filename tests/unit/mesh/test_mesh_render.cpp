@@ -50,7 +50,8 @@ TriangleMesh quad(Vec3d p0, Vec3d e1, Vec3d e2, double a, double b, synth::Rng& 
     for (auto [s, t] : {std::pair{-1, -1}, std::pair{1, -1}, std::pair{1, 1}, std::pair{-1, 1}})
         m.positions.push_back(Vec3f(p0 + e1 * (s * a) + e2 * (t * b)));
     const bool diagonal02 = rng.uniform() < 0.5;
-    std::vector<uint32_t> idx = diagonal02 ? std::vector<uint32_t>{0, 1, 2, 0, 2, 3} : std::vector<uint32_t>{0, 1, 3, 1, 2, 3};
+    std::vector<uint32_t> idx = diagonal02 ? std::vector<uint32_t>{0, 1, 2, 0, 2, 3}
+                                           : std::vector<uint32_t>{0, 1, 3, 1, 2, 3};
     if (rng.uniform() < 0.5) std::swap(idx[1], idx[2]);
     if (rng.uniform() < 0.5) std::swap(idx[4], idx[5]);
     m.indices = idx;
@@ -74,7 +75,7 @@ double box_entry_depth(const Camera& c, double u, double v, Vec3d lo, Vec3d hi) 
 TriangleMesh box_mesh(Vec3d lo, Vec3d hi) {
     TriangleMesh m;
     for (int i = 0; i < 8; ++i)
-        m.positions.push_back(Vec3f(float(i & 1 ? hi.x : lo.x), float(i & 2 ? hi.y : lo.y), float(i & 4 ? hi.z : lo.z)));
+        m.positions.push_back(Vec3f(Vec3d{i & 1 ? hi.x : lo.x, i & 2 ? hi.y : lo.y, i & 4 ? hi.z : lo.z}));
     // Two triangles per face, outward counter-clockwise.
     m.indices = {0, 2, 1, 1, 2, 3, 4, 5, 6, 5, 7, 6, 0, 1, 4, 1, 5, 4,
                  2, 6, 3, 3, 6, 7, 0, 4, 2, 2, 4, 6, 1, 3, 5, 3, 7, 5};
@@ -159,7 +160,8 @@ TEST_CASE("a closed box covers every pixel of its silhouette exactly twice and s
                 const double t = box_entry_depth(cam, x + 0.5, y + 0.5, lo, hi);
                 bool clear = true;
                 double spread = 0;  // how much the entry depth changes over 0.02 pixel
-                for (auto [du, dv] : {std::pair{0.02, 0.0}, std::pair{-0.02, 0.0}, std::pair{0.0, 0.02}, std::pair{0.0, -0.02}}) {
+                for (auto [du, dv] :
+                     {std::pair{0.02, 0.0}, std::pair{-0.02, 0.0}, std::pair{0.0, 0.02}, std::pair{0.0, -0.02}}) {
                     const double t_near = box_entry_depth(cam, x + 0.5 + du, y + 0.5 + dv, lo, hi);
                     clear = clear && ((t_near > 0) == (t > 0));
                     spread = std::max(spread, std::abs(t_near - t));
@@ -199,9 +201,12 @@ TEST_CASE("a triangulated grid with vertices and edges on pixel centres covers e
         for (int j = 0; j < n; ++j)
             for (int i = 0; i < n; ++i) {
                 double u = 0.5 + 5 * i, v = 0.5 + 5 * j;
-                if (jitter && i > 0 && j > 0 && i < n - 1 && j < n - 1) u += rng.uniform(-1, 1), v += rng.uniform(-1, 1);
+                if (jitter && i > 0 && j > 0 && i < n - 1 && j < n - 1) {
+                    u += rng.uniform(-1, 1);
+                    v += rng.uniform(-1, 1);
+                }
                 const double z = 2.0;
-                mesh.positions.push_back(Vec3f(float((u - cam.cx) / cam.fx * z), float((v - cam.cy) / cam.fy * z), float(z)));
+                mesh.positions.push_back(Vec3f(Vec3d{(u - cam.cx) / cam.fx * z, (v - cam.cy) / cam.fy * z, z}));
             }
         for (int j = 0; j + 1 < n; ++j)
             for (int i = 0; i + 1 < n; ++i) {
