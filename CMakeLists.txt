@@ -34,6 +34,9 @@ target_include_directories(langsvr_core
 target_link_libraries(langsvr_core
   PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json
   PRIVATE fmt::fmt OpenEXR::OpenEXR langsvr_stb Threads::Threads ZLIB::ZLIB)
+# tinygltf: only its header. src/io/tinygltf_impl.cpp compiles the implementation into the core
+# (hidden, like all of it), so nothing links Debian's libtinygltf.so.
+target_include_directories(langsvr_core SYSTEM PRIVATE $<TARGET_PROPERTY:TinyGLTF::TinyGLTF,INTERFACE_INCLUDE_DIRECTORIES>)
 set_target_properties(langsvr_core PROPERTIES
   POSITION_INDEPENDENT_CODE ON CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
 langsvr_set_warnings(langsvr_core)

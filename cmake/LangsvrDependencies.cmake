@@ -16,6 +16,7 @@ langsvr_require_package(Eigen3 libeigen3-dev CONFIG)
 langsvr_require_package(fmt libfmt-dev CONFIG)
 langsvr_require_package(nlohmann_json nlohmann-json3-dev CONFIG)
 langsvr_require_package(OpenEXR libopenexr-dev CONFIG)
+# tinygltf: the header only; the core compiles its implementation (src/io/tinygltf_impl.cpp).
 langsvr_require_package(TinyGLTF libtinygltf-dev CONFIG)
 # zlib reads CLIP's gzip'd BPE merge list (src/language/clip_tokenizer.cpp).
 langsvr_require_package(ZLIB zlib1g-dev)

@@ -9,6 +9,10 @@ add_library(langsvr_test_support STATIC support/test_main.cpp support/test_suppo
 target_link_libraries(langsvr_test_support PUBLIC langsvr_core doctest::doctest fmt::fmt)
 target_include_directories(langsvr_test_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/support
                            ${CMAKE_SOURCE_DIR}/src)
+# Tests read glTF through src/io/tinygltf_config.h: tinygltf's header, and the core's one copy of
+# its implementation (linking libtinygltf.so too would give two).
+target_include_directories(langsvr_test_support SYSTEM PUBLIC
+                           $<TARGET_PROPERTY:TinyGLTF::TinyGLTF,INTERFACE_INCLUDE_DIRECTORIES>)
 target_compile_definitions(langsvr_test_support PUBLIC
   LANGSVR_SHARED_DIR="${LANGSVR_SHARED_DIR}" LANGSVR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
 

@@ -2,13 +2,8 @@
 // Voxel export round trips: glTF and GLB read back with tinygltf's loader, PLY with a small
 // reader below; geometry, colours, relevancy and labels compared with the scene voxel by voxel.
 
-// tinygltf's loader is compiled here (the route Debian's README.Debian describes for its
-// header), without its image code: the exports contain no images.
-#define TINYGLTF_IMPLEMENTATION
-#define TINYGLTF_NO_STB_IMAGE
-#define TINYGLTF_NO_STB_IMAGE_WRITE
-#define TINYGLTF_NO_EXTERNAL_IMAGE
-#include <tiny_gltf.h>
+// tinygltf's loader is the library's copy (src/io/tinygltf_impl.cpp), configured as there.
+#include "io/tinygltf_config.h"
 
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
