@@ -2,7 +2,9 @@
 /// @file voxel_export.h
 /// @brief Exports a set of voxels (for example the voxels a text query matched) as a mesh of
 /// boxes or a point cloud, in binary little-endian PLY or glTF 2.0 (.gltf with an embedded
-/// base64 buffer, or binary .glb), for viewing in MeshLab, Blender or a glTF viewer.
+/// base64 buffer, or binary .glb), for viewing in MeshLab, Blender or a glTF viewer. The voxels
+/// become TriangleMesh parts (mesh/triangle_mesh.h) and io/mesh_io.h writes the files
+/// (write_mesh_ply, write_mesh_gltf; read_mesh_gltf reads a glTF export back).
 ///
 /// Contract:
 /// - Geometry is in world space, from the grid: a voxel becomes an axis-aligned box centred on
