@@ -25,6 +25,7 @@
 #include "langsvr/grid/voxel_scene.h"
 #include "langsvr/io/voxel_export.h"
 #include "langsvr/util/files.h"
+#include "mesh_fixtures.h"  // read_ply
 #include "test_support.h"
 
 using namespace langsvr;
@@ -377,112 +378,6 @@ void check_gltf(const tinygltf::Model& model, const VoxelScene& scene, const std
 }
 
 // ---- PLY ----------------------------------------------------------------------------------------
-
-struct PlyProperty {
-    std::string name, type, count_type;  // count_type set for lists
-};
-struct PlyElement {
-    std::string name;
-    size_t count = 0;
-    std::vector<PlyProperty> properties;
-};
-struct PlyFile {
-    std::string format;
-    std::vector<std::string> comments;
-    std::vector<PlyElement> elements;
-    std::map<std::string, std::vector<double>> vertex;  // property name -> values
-    std::vector<std::vector<int64_t>> faces;
-};
-
-size_t ply_type_size(const std::string& t) {
-    if (t == "char" || t == "uchar" || t == "int8" || t == "uint8") return 1;
-    if (t == "short" || t == "ushort" || t == "int16" || t == "uint16") return 2;
-    if (t == "int" || t == "uint" || t == "float" || t == "int32" || t == "uint32" || t == "float32") return 4;
-    if (t == "double" || t == "float64") return 8;
-    FAIL("unknown PLY type " << t);
-    return 0;
-}
-
-double ply_value(const std::string& t, const uint8_t* p) {
-    auto get = [&](auto x) {
-        std::memcpy(&x, p, sizeof x);
-        return double(x);
-    };
-    if (t == "char" || t == "int8") return get(int8_t());
-    if (t == "uchar" || t == "uint8") return get(uint8_t());
-    if (t == "short" || t == "int16") return get(int16_t());
-    if (t == "ushort" || t == "uint16") return get(uint16_t());
-    if (t == "int" || t == "int32") return get(int32_t());
-    if (t == "uint" || t == "uint32") return get(uint32_t());
-    if (t == "float" || t == "float32") return get(float());
-    return get(double());
-}
-
-/// A binary little-endian PLY reader: header, every element, and no bytes left over.
-PlyFile read_ply(const std::string& path) {
-    const std::vector<uint8_t> bytes = read_file_bytes(path);
-    const std::string text(bytes.begin(), bytes.end());
-    const size_t end = text.find("end_header\n");
-    REQUIRE(end != std::string::npos);
-    PlyFile ply;
-    std::istringstream header(text.substr(0, end));
-    std::string line;
-    REQUIRE(std::getline(header, line));
-    REQUIRE(line == "ply");
-    while (std::getline(header, line)) {
-        std::istringstream words(line);
-        std::string word;
-        words >> word;
-        if (word == "format") {
-            std::string version;
-            words >> ply.format >> version;
-            CHECK(version == "1.0");
-        } else if (word == "comment") {
-            ply.comments.push_back(line.substr(8));
-        } else if (word == "element") {
-            PlyElement e;
-            words >> e.name >> e.count;
-            ply.elements.push_back(e);
-        } else if (word == "property") {
-            REQUIRE(!ply.elements.empty());
-            PlyProperty p;
-            words >> p.type;
-            if (p.type == "list") words >> p.count_type >> p.type;
-            words >> p.name;
-            ply.elements.back().properties.push_back(p);
-        } else {
-            FAIL("unexpected header line: " << line);
-        }
-    }
-    REQUIRE(ply.format == "binary_little_endian");
-    size_t pos = end + std::string("end_header\n").size();
-    for (const PlyElement& e : ply.elements) {
-        for (size_t i = 0; i < e.count; ++i) {
-            for (const PlyProperty& p : e.properties) {
-                if (p.count_type.empty()) {
-                    const size_t size = ply_type_size(p.type);
-                    REQUIRE(pos + size <= bytes.size());
-                    const double x = ply_value(p.type, &bytes[pos]);
-                    pos += size;
-                    if (e.name == "vertex") ply.vertex[p.name].push_back(x);
-                } else {
-                    const size_t count_size = ply_type_size(p.count_type);
-                    REQUIRE(pos + count_size <= bytes.size());
-                    const size_t count = size_t(ply_value(p.count_type, &bytes[pos]));
-                    pos += count_size;
-                    const size_t size = ply_type_size(p.type);
-                    REQUIRE(pos + count * size <= bytes.size());
-                    std::vector<int64_t> list;
-                    for (size_t k = 0; k < count; ++k) list.push_back(int64_t(ply_value(p.type, &bytes[pos + k * size])));
-                    pos += count * size;
-                    if (e.name == "face") ply.faces.push_back(list);
-                }
-            }
-        }
-    }
-    CHECK(pos == bytes.size());
-    return ply;
-}
 
 /// Checks the header layout the contract promises and converts the vertices and faces.
 MeshData ply_mesh(const PlyFile& ply, const VoxelExportOptions& options, bool has_scalar, bool has_labels) {
