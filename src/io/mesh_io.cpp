@@ -7,11 +7,12 @@
 #include <array>
 #include <bit>
 #include <cctype>
+#include <cerrno>
 #include <cmath>
 #include <cstring>
 #include <filesystem>
+#include <fstream>
 #include <limits>
-#include <sstream>
 
 #include "io/tinygltf_config.h"
 #include "langsvr/common.h"
@@ -610,15 +611,18 @@ void write_mesh_gltf(const std::string& path, const std::vector<MeshPart>& parts
     model.scenes.push_back(scene);
     model.defaultScene = 0;
 
-    std::ostringstream stream;
-    tinygltf::TinyGLTF writer;
-    if (!writer.WriteGltfSceneToStream(&model, stream, !binary, binary) || !stream)
-        throw Error(Status::internal, fmt::format("{}: tinygltf could not serialize the model", path));
-    const std::string bytes = stream.str();
-    if (bytes.size() > size_t(std::numeric_limits<uint32_t>::max()))
-        throw Error(Status::unsupported,
-                    fmt::format("{}: {} bytes exceed the glTF/GLB 4 GiB file limit", path, bytes.size()));
-    write_file_atomically(path, bytes.data(), bytes.size());
+    // tinygltf writes straight into the temporary file, so the whole file is never one more copy in memory.
+    write_file_atomically(path, [&](const std::string& temp) {
+        std::ofstream out(temp, std::ios::binary | std::ios::trunc);
+        if (!out) throw Error(Status::io_error, fmt::format("{}: cannot open for writing: {}", path, std::strerror(errno)));
+        tinygltf::TinyGLTF writer;
+        const bool ok = writer.WriteGltfSceneToStream(&model, out, !binary, binary);
+        out.flush();
+        if (!ok || !out) throw Error(Status::io_error, fmt::format("{}: write failed (disk full?)", path));
+        const auto size = uint64_t(out.tellp());
+        if (binary && size > uint64_t(std::numeric_limits<uint32_t>::max()))  // the GLB header's length is 32-bit
+            throw Error(Status::unsupported, fmt::format("{}: {} bytes exceed the GLB container's 4 GiB limit", path, size));
+    });
 }
 
 void write_mesh_gltf(const std::string& path, const TriangleMesh& mesh, const MeshGltfOptions& options) {
