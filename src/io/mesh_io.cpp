@@ -147,7 +147,8 @@ public:
         prim.mode = m.indices.empty() ? TINYGLTF_MODE_POINTS : TINYGLTF_MODE_TRIANGLES;
 
         std::vector<float> xyz(n * 3);
-        std::vector<double> lo(3, std::numeric_limits<double>::infinity()), hi(3, -std::numeric_limits<double>::infinity());
+        std::vector<double> lo(3, std::numeric_limits<double>::infinity());
+        std::vector<double> hi(3, -std::numeric_limits<double>::infinity());
         for (size_t i = 0; i < n; ++i)
             for (int k = 0; k < 3; ++k) {
                 const float x = m.positions[i][k];
@@ -177,8 +178,9 @@ public:
                                                       TINYGLTF_TARGET_ARRAY_BUFFER, true);
         }
         if (!m.relevancy.empty())
-            prim.attributes["_RELEVANCY"] = add_accessor(m.relevancy.data(), n, TINYGLTF_TYPE_SCALAR,
-                                                         TINYGLTF_COMPONENT_TYPE_FLOAT, 4, TINYGLTF_TARGET_ARRAY_BUFFER);
+            prim.attributes["_RELEVANCY"] =
+                add_accessor(m.relevancy.data(), n, TINYGLTF_TYPE_SCALAR, TINYGLTF_COMPONENT_TYPE_FLOAT, 4,
+                             TINYGLTF_TARGET_ARRAY_BUFFER);
         if (!m.labels.empty()) {
             const std::vector<float> as_float(m.labels.begin(), m.labels.end());
             prim.attributes["_LABEL"] = add_accessor(as_float.data(), n, TINYGLTF_TYPE_SCALAR,
@@ -259,14 +261,16 @@ AccessorValues read_accessor(const tinygltf::Model& model, int index, const std:
     out.normalized = a.normalized;
     const size_t size = component_bytes(a.componentType);
     if (out.components <= 0 || size == 0)
-        throw Error(Status::format_error, fmt::format("{}: accessor {} has type {} and component type {}, not a glTF 2.0 "
-                                                      "accessor type", what, index, a.type, a.componentType));
+        throw Error(Status::format_error,
+                    fmt::format("{}: accessor {} has type {} and component type {}, not a glTF 2.0 accessor type",
+                                what, index, a.type, a.componentType));
     const size_t components = size_t(out.components);
     if (a.bufferView < 0)  // all zeros by the spec; we never write such accessors
-        throw Error(Status::unsupported, fmt::format("{}: accessor {} has no buffer view, which is not supported", what, index));
+        throw Error(Status::unsupported,
+                    fmt::format("{}: accessor {} has no buffer view, which is not supported", what, index));
     if (size_t(a.bufferView) >= model.bufferViews.size())
-        throw Error(Status::format_error, fmt::format("{}: accessor {} names buffer view {}, which does not exist", what,
-                                                      index, a.bufferView));
+        throw Error(Status::format_error, fmt::format("{}: accessor {} names buffer view {}, which does not exist",
+                                                      what, index, a.bufferView));
     const tinygltf::BufferView& view = model.bufferViews[size_t(a.bufferView)];
     if (view.buffer < 0 || size_t(view.buffer) >= model.buffers.size())
         throw Error(Status::format_error, fmt::format("{}: buffer view {} names buffer {}, which does not exist", what,
@@ -279,10 +283,12 @@ AccessorValues read_accessor(const tinygltf::Model& model, int index, const std:
                       a.byteOffset <= view.byteLength && a.count <= view.byteLength &&
                       (a.count == 0 || a.byteOffset + (a.count - 1) * stride + element <= view.byteLength);
     if (!fits)
-        throw Error(Status::format_error,
-                    fmt::format("{}: accessor {} ({} elements of {} bytes, stride {}, offset {}) does not fit in buffer "
-                                "view {} ({} bytes at {} of a {}-byte buffer)", what, index, a.count, element, stride,
-                                a.byteOffset, a.bufferView, view.byteLength, view.byteOffset, data.size()));
+        throw Error(
+            Status::format_error,
+            fmt::format("{}: accessor {} ({} elements of {} bytes, stride {}, offset {}) does not fit in buffer "
+                        "view {} ({} bytes at {} of a {}-byte buffer)",
+                        what, index, a.count, element, stride, a.byteOffset, a.bufferView, view.byteLength,
+                        view.byteOffset, data.size()));
     out.values.resize(a.count * components);
     const uint8_t* base = data.data() + view.byteOffset + a.byteOffset;
     for (size_t i = 0; i < a.count; ++i)
@@ -354,7 +360,8 @@ void read_primitive(const tinygltf::Model& model, const tinygltf::Primitive& p, 
     check_presence(p.attributes.count("_LABEL") > 0, !mesh.labels.empty(), "_LABEL");
 
     for (size_t i = 0; i < n; ++i)
-        mesh.positions.push_back({float(pos.values[i * 3]), float(pos.values[i * 3 + 1]), float(pos.values[i * 3 + 2])});
+        mesh.positions.push_back(
+            {float(pos.values[i * 3]), float(pos.values[i * 3 + 1]), float(pos.values[i * 3 + 2])});
     if (p.attributes.count("NORMAL")) {
         const AccessorValues v = attribute("NORMAL", TINYGLTF_TYPE_VEC3, {TINYGLTF_COMPONENT_TYPE_FLOAT});
         check_count(v, "NORMAL");
@@ -363,7 +370,8 @@ void read_primitive(const tinygltf::Model& model, const tinygltf::Primitive& p, 
     }
     if (p.attributes.count("COLOR_0")) {
         const int t = p.attributes.at("COLOR_0");
-        const bool vec4 = t >= 0 && size_t(t) < model.accessors.size() && model.accessors[size_t(t)].type == TINYGLTF_TYPE_VEC4;
+        const bool vec4 =
+            t >= 0 && size_t(t) < model.accessors.size() && model.accessors[size_t(t)].type == TINYGLTF_TYPE_VEC4;
         const AccessorValues v = attribute("COLOR_0", vec4 ? TINYGLTF_TYPE_VEC4 : TINYGLTF_TYPE_VEC3,
                                            {TINYGLTF_COMPONENT_TYPE_FLOAT, TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE,
                                             TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT});
@@ -390,7 +398,8 @@ void read_primitive(const tinygltf::Model& model, const tinygltf::Primitive& p, 
     if (p.attributes.count("_RELEVANCY")) {
         const AccessorValues v = read_accessor(model, p.attributes.at("_RELEVANCY"), what + " _RELEVANCY");
         if (v.components != 1)
-            throw Error(Status::format_error, fmt::format("{} _RELEVANCY: {} components, expected a SCALAR", what, v.components));
+            throw Error(Status::format_error,
+                        fmt::format("{} _RELEVANCY: {} components, expected a SCALAR", what, v.components));
         check_count(v, "_RELEVANCY");
         const double scale = v.normalized ? normalized_max(v.component_type) : 0.0;  // 0: plain values
         for (size_t i = 0; i < n; ++i)
@@ -399,12 +408,14 @@ void read_primitive(const tinygltf::Model& model, const tinygltf::Primitive& p, 
     if (p.attributes.count("_LABEL")) {
         const AccessorValues v = read_accessor(model, p.attributes.at("_LABEL"), what + " _LABEL");
         if (v.components != 1 || v.normalized)
-            throw Error(Status::format_error, fmt::format("{} _LABEL: expected a SCALAR of plain (not normalized) values", what));
+            throw Error(Status::format_error,
+                        fmt::format("{} _LABEL: expected a SCALAR of plain (not normalized) values", what));
         check_count(v, "_LABEL");
         for (size_t i = 0; i < n; ++i) {
             const double x = v.values[i];
             if (!(x == std::floor(x) && std::abs(x) <= double(std::numeric_limits<int32_t>::max())))
-                throw Error(Status::format_error, fmt::format("{} _LABEL: value {} of vertex {} is not an int32 label", what, x, i));
+                throw Error(Status::format_error,
+                            fmt::format("{} _LABEL: value {} of vertex {} is not an int32 label", what, x, i));
             mesh.labels.push_back(int32_t(x));
         }
     }
@@ -419,16 +430,18 @@ void read_primitive(const tinygltf::Model& model, const tinygltf::Primitive& p, 
             throw Error(Status::format_error, fmt::format("{} indices: expected a SCALAR of unsigned integers", what));
         for (size_t i = 0; i < v.count; ++i) {
             if (v.values[i] >= double(n))
-                throw Error(Status::format_error,
-                            fmt::format("{} indices: index {} (entry {}) is out of range: the primitive has {} vertices",
-                                        what, v.values[i], i, n));
+                throw Error(
+                    Status::format_error,
+                    fmt::format("{} indices: index {} (entry {}) is out of range: the primitive has {} vertices", what,
+                                v.values[i], i, n));
             mesh.indices.push_back(uint32_t(first + size_t(v.values[i])));
         }
     } else if (p.mode == TINYGLTF_MODE_TRIANGLES) {
         for (size_t i = 0; i < n; ++i) mesh.indices.push_back(uint32_t(first + i));  // non-indexed triangles
     }
     if (mesh.indices.size() % 3)
-        throw Error(Status::format_error, fmt::format("{}: {} indices are not whole triangles", what, mesh.indices.size()));
+        throw Error(Status::format_error,
+                    fmt::format("{}: {} indices are not whole triangles", what, mesh.indices.size()));
 }
 
 }  // namespace
@@ -464,7 +477,8 @@ void validate_mesh(const TriangleMesh& mesh, const std::string& what) {
 void write_mesh_ply(const std::string& path, const std::vector<MeshPart>& parts, const MeshPlyOptions& options) {
     const std::string& name = options.label_property;
     if (name.empty() || std::any_of(name.begin(), name.end(), [](unsigned char c) { return c <= ' ' || c > '~'; }))
-        throw Error(Status::invalid_argument, fmt::format("{}: option label_property '{}' is not a PLY name", path, name));
+        throw Error(Status::invalid_argument,
+                    fmt::format("{}: option label_property '{}' is not a PLY name", path, name));
     if (options.comment.find_first_of("\r\n") != std::string::npos)
         throw Error(Status::invalid_argument, fmt::format("{}: the PLY comment must be one line", path));
 
@@ -491,8 +505,9 @@ void write_mesh_ply(const std::string& path, const std::vector<MeshPart>& parts,
     }
     constexpr size_t kMaxInt = size_t(std::numeric_limits<int32_t>::max());
     if (vertices > kMaxInt || triangles > kMaxInt)
-        throw Error(Status::unsupported, fmt::format("{}: {} vertices and {} triangles exceed the PLY writer's 32-bit int "
-                                                     "vertex indices and counts", path, vertices, triangles));
+        throw Error(Status::unsupported,
+                    fmt::format("{}: {} vertices and {} triangles exceed the PLY writer's 32-bit int indices and "
+                                "counts", path, vertices, triangles));
 
     std::string header = "ply\nformat binary_little_endian 1.0\n";
     header += fmt::format("comment langsvr {}{}{}\n", LANGSVR_VERSION_STRING, options.comment.empty() ? "" : " ",
@@ -546,8 +561,9 @@ void write_mesh_ply(const std::string& path, const TriangleMesh& mesh, const Mes
 void write_mesh_gltf(const std::string& path, const std::vector<MeshPart>& parts, const MeshGltfOptions& options) {
     const bool binary = gltf_is_binary(path);
     if (!options.node_extras.empty() && options.node_extras.size() != parts.size())
-        throw Error(Status::invalid_argument, fmt::format("{}: {} node_extras for {} parts (expected none or one per part)",
-                                                          path, options.node_extras.size(), parts.size()));
+        throw Error(Status::invalid_argument,
+                    fmt::format("{}: {} node_extras for {} parts (expected none or one per part)", path,
+                                options.node_extras.size(), parts.size()));
     for (size_t i = 0; i < options.node_extras.size(); ++i)
         if (!options.node_extras[i].is_object() && !options.node_extras[i].is_null())
             throw Error(Status::invalid_argument,
@@ -577,7 +593,8 @@ void write_mesh_gltf(const std::string& path, const std::vector<MeshPart>& parts
 
     tinygltf::Model model;
     model.asset.version = "2.0";
-    model.asset.generator = options.generator.empty() ? std::string("langsvr " LANGSVR_VERSION_STRING) : options.generator;
+    model.asset.generator =
+        options.generator.empty() ? std::string("langsvr " LANGSVR_VERSION_STRING) : options.generator;
     tinygltf::Material material;
     material.name = options.name;
     material.doubleSided = false;
@@ -614,14 +631,16 @@ void write_mesh_gltf(const std::string& path, const std::vector<MeshPart>& parts
     // tinygltf writes straight into the temporary file, so the whole file is never one more copy in memory.
     write_file_atomically(path, [&](const std::string& temp) {
         std::ofstream out(temp, std::ios::binary | std::ios::trunc);
-        if (!out) throw Error(Status::io_error, fmt::format("{}: cannot open for writing: {}", path, std::strerror(errno)));
+        if (!out)
+            throw Error(Status::io_error, fmt::format("{}: cannot open for writing: {}", path, std::strerror(errno)));
         tinygltf::TinyGLTF writer;
         const bool ok = writer.WriteGltfSceneToStream(&model, out, !binary, binary);
         out.flush();
         if (!ok || !out) throw Error(Status::io_error, fmt::format("{}: write failed (disk full?)", path));
         const auto size = uint64_t(out.tellp());
         if (binary && size > uint64_t(std::numeric_limits<uint32_t>::max()))  // the GLB header's length is 32-bit
-            throw Error(Status::unsupported, fmt::format("{}: {} bytes exceed the GLB container's 4 GiB limit", path, size));
+            throw Error(Status::unsupported,
+                        fmt::format("{}: {} bytes exceed the GLB container's 4 GiB limit", path, size));
     });
 }
 

@@ -120,7 +120,8 @@ inline PlyFile read_ply(const std::string& path) {
                     const size_t size = ply_type_size(p.type);
                     REQUIRE(pos + count * size <= bytes.size());
                     std::vector<int64_t> list;
-                    for (size_t k = 0; k < count; ++k) list.push_back(int64_t(ply_value(p.type, &bytes[pos + k * size])));
+                    for (size_t k = 0; k < count; ++k)
+                        list.push_back(int64_t(ply_value(p.type, &bytes[pos + k * size])));
                     pos += count * size;
                     if (e.name == "face") ply.faces.push_back(list);
                 }
@@ -229,7 +230,8 @@ inline tinygltf::Model check_gltf_valid(const std::string& path) {
         CHECK(v.byteLength >= 1);
         CHECK(v.byteOffset + v.byteLength <= model.buffers[size_t(v.buffer)].data.size());
         CHECK((v.byteStride == 0 || (v.byteStride >= 4 && v.byteStride <= 252 && v.byteStride % 4 == 0)));
-        CHECK((v.target == 0 || v.target == TINYGLTF_TARGET_ARRAY_BUFFER || v.target == TINYGLTF_TARGET_ELEMENT_ARRAY_BUFFER));
+        CHECK((v.target == 0 || v.target == TINYGLTF_TARGET_ARRAY_BUFFER ||
+               v.target == TINYGLTF_TARGET_ELEMENT_ARRAY_BUFFER));
     }
 
     // Accessors: in range, aligned, min/max equal to the data.
@@ -248,7 +250,8 @@ inline tinygltf::Model check_gltf_valid(const std::string& path) {
         CHECK(a.componentType != TINYGLTF_COMPONENT_TYPE_DOUBLE);
         CHECK(a.componentType != TINYGLTF_COMPONENT_TYPE_INT);  // not a glTF 2.0 accessor type
         if (a.normalized)
-            CHECK((a.componentType != TINYGLTF_COMPONENT_TYPE_FLOAT && a.componentType != TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT));
+            CHECK((a.componentType != TINYGLTF_COMPONENT_TYPE_FLOAT &&
+                   a.componentType != TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT));
         const tinygltf::BufferView& v = model.bufferViews[size_t(a.bufferView)];
         const size_t element = size_t(components) * size_t(csize);
         const size_t stride = v.byteStride ? v.byteStride : element;
@@ -317,7 +320,8 @@ inline tinygltf::Model check_gltf_valid(const std::string& path) {
                     size_t not_unit = 0;
                     const auto& n = values[size_t(index)];
                     for (size_t e = 0; e + 2 < n.size(); e += 3)
-                        not_unit += std::abs(std::sqrt(n[e] * n[e] + n[e + 1] * n[e + 1] + n[e + 2] * n[e + 2]) - 1.0) > 1e-3;
+                        not_unit +=
+                            std::abs(std::sqrt(n[e] * n[e] + n[e + 1] * n[e + 1] + n[e + 2] * n[e + 2]) - 1.0) > 1e-3;
                     CHECK(not_unit == 0);
                 }
                 if (name.rfind("COLOR_", 0) == 0) {

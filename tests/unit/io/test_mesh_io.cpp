@@ -513,7 +513,8 @@ TEST_CASE("mesh io: bad input throws naming the file and leaves an existing file
             options.node_extras = {nlohmann::json::object()};
             LANGSVR_CHECK_ERROR_CONTAINS(write_mesh_gltf(path, good, options), path + ": 1 node_extras for 2 parts");
             options.node_extras = {nlohmann::json::object(), nlohmann::json::array()};
-            LANGSVR_CHECK_ERROR_CONTAINS(write_mesh_gltf(path, good, options), path + ": node_extras[1] is not a JSON object");
+            LANGSVR_CHECK_ERROR_CONTAINS(write_mesh_gltf(path, good, options),
+                                         path + ": node_extras[1] is not a JSON object");
         }
         CHECK(read_file_text(path) == "previous contents");
         write(good);  // a valid write replaces it
@@ -692,7 +693,8 @@ TEST_CASE("mesh io: read_mesh_gltf reads other component types, several primitiv
         return int(model.accessors.size() - 1);
     };
     // 4 vertices: x y z r g b (floats, interleaved, stride 24).
-    const float vertices[4][6] = {{0, 0, 0, 0, 0.5f, 1}, {1, 0, 0, 1, 0, 0}, {0, 1, 0, 0.2f, 0.4f, 0.6f}, {0, 0, 1, 2, -1, 0}};
+    const float vertices[4][6] = {
+        {0, 0, 0, 0, 0.5f, 1}, {1, 0, 0, 1, 0, 0}, {0, 1, 0, 0.2f, 0.4f, 0.6f}, {0, 0, 1, 2, -1, 0}};
     const int vv = view(vertices, sizeof vertices, 24, TINYGLTF_TARGET_ARRAY_BUFFER);
     const int pos = accessor(vv, 0, 4, TINYGLTF_TYPE_VEC3, TINYGLTF_COMPONENT_TYPE_FLOAT);
     model.accessors[size_t(pos)].minValues = {0, 0, 0};
