@@ -335,12 +335,14 @@ void read_primitive(const tinygltf::Model& model, const tinygltf::Primitive& p, 
         const AccessorValues v = read_accessor(model, p.attributes.at(name), what + " " + name);
         if (v.components != tinygltf::GetNumComponentsInType(uint32_t(type)) ||
             std::find(component_types.begin(), component_types.end(), v.component_type) == component_types.end())
-            throw Error(Status::unsupported, fmt::format("{} {}: accessor type {} with component type {} is not "
+            throw Error(Status::unsupported, fmt::format("{} {}: {} components of component type {} are not "
                                                          "supported here", what, name, v.components, v.component_type));
         return v;
     };
     const AccessorValues pos = attribute("POSITION", TINYGLTF_TYPE_VEC3, {TINYGLTF_COMPONENT_TYPE_FLOAT});
     const size_t n = pos.count;
+    if (first + n > size_t(std::numeric_limits<uint32_t>::max()))
+        throw Error(Status::unsupported, fmt::format("{}: the mesh has more vertices than 32-bit indices reach", what));
     auto check_count = [&](const AccessorValues& v, const char* name) {
         if (v.count != n)
             throw Error(Status::format_error,
