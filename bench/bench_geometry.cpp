@@ -20,6 +20,7 @@
 #include "langsvr/train/data_source.h"
 #include "langsvr/train/train_options_io.h"
 #include "langsvr/train/trainer.h"
+#include "langsvr/util/parallel.h"
 
 using namespace langsvr;
 using namespace langsvr::bench;

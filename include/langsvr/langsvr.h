@@ -72,6 +72,7 @@ LANGSVR_API const char* langsvr_version_string(void);
 typedef struct langsvr_context langsvr_context;
 typedef struct langsvr_scene langsvr_scene;
 typedef struct langsvr_query_result langsvr_query_result;
+typedef struct langsvr_mesh langsvr_mesh;
 
 #define LANGSVR_BACKEND_AUTO 0 /**< the GPU when one is built in and usable, else the CPU */
 #define LANGSVR_BACKEND_CPU 1
@@ -263,6 +264,48 @@ LANGSVR_API langsvr_status langsvr_query_result_save_ply(const langsvr_query_res
  *  vertex colours and the custom attributes _RELEVANCY and _LABEL. INVALID_ARGUMENT for another
  *  extension. */
 LANGSVR_API langsvr_status langsvr_query_result_save_voxels(const langsvr_query_result* result, const char* path_utf8);
+
+/* ---- meshes ---------------------------------------------------------------------------------- */
+
+/** How langsvr_mesh_extract builds a scene's surface: the median depth of every camera fused
+ *  into a truncated signed distance at the grid points, then marching cubes in each voxel. */
+typedef struct langsvr_mesh_options {
+    uint32_t struct_size;          /**< sizeof(langsvr_mesh_options) */
+    const langsvr_camera* cameras; /**< views to fuse; NULL: the cameras stored in the scene */
+    int32_t num_cameras;
+    float band;                    /**< TSDF truncation in world units; 0 (default): 5 finest voxels */
+    float min_alpha;               /**< pixels less opaque than this are not fused (default 0.5) */
+    int32_t all_voxels;            /**< 1: also mesh the background shells of unbounded scenes (default 0) */
+    /** If non-NULL (a result for the same scene), every vertex carries the query's relevancy and
+     *  the index of the query instance its voxel belongs to (-1: none), and saved files split the
+     *  mesh into one part per instance ("instance_0" is the best match) plus "rest". */
+    const langsvr_query_result* query;
+} langsvr_mesh_options;
+
+LANGSVR_API langsvr_status langsvr_mesh_options_init(langsvr_mesh_options* options, uint32_t struct_size);
+/** Extracts the surface of `scene`. INVALID_ARGUMENT for no cameras (none given and none
+ *  stored), an invalid camera, out-of-range options or a query of another scene. */
+LANGSVR_API langsvr_status langsvr_mesh_extract(langsvr_mesh** out, const langsvr_scene* scene,
+                                                const langsvr_mesh_options* options);
+LANGSVR_API void langsvr_mesh_retain(langsvr_mesh* mesh);
+LANGSVR_API void langsvr_mesh_release(langsvr_mesh* mesh);
+/** Vertex positions [count, 3] in world space; *count receives the vertex count. */
+LANGSVR_API const float* langsvr_mesh_positions(const langsvr_mesh* mesh, uint64_t* count);
+/** Unit vertex normals [count, 3], pointing to the free space the cameras look from. */
+LANGSVR_API const float* langsvr_mesh_normals(const langsvr_mesh* mesh, uint64_t* count);
+/** 8-bit vertex colours [count, 3], the base colour of each vertex's voxel. */
+LANGSVR_API const uint8_t* langsvr_mesh_colors(const langsvr_mesh* mesh, uint64_t* count);
+/** Triangle vertex indices [count, 3], counter-clockwise seen from the normals' side. */
+LANGSVR_API const uint32_t* langsvr_mesh_triangles(const langsvr_mesh* mesh, uint64_t* count);
+/** Per-vertex query relevancy [count], or NULL (and *count 0) for a mesh made without a query. */
+LANGSVR_API const float* langsvr_mesh_relevancy(const langsvr_mesh* mesh, uint64_t* count);
+/** Per-vertex query instance index [count] (-1: none), or NULL without a query. */
+LANGSVR_API const int32_t* langsvr_mesh_labels(const langsvr_mesh* mesh, uint64_t* count);
+/** Writes the mesh atomically: ".ply" (binary, with relevancy and label properties when the
+ *  mesh has them), ".gltf" (embedded buffer) or ".glb" (one node per query instance plus
+ *  "rest", or one node "scene"; custom attributes _RELEVANCY and _LABEL). INVALID_ARGUMENT for
+ *  another extension, IO for a folder that cannot be written. */
+LANGSVR_API langsvr_status langsvr_mesh_save(const langsvr_mesh* mesh, const char* path_utf8);
 
 /* ---- training -------------------------------------------------------------------------------- */
 

@@ -77,24 +77,31 @@ TriangleMesh select_triangles(const TriangleMesh& mesh, const std::vector<uint8_
     return out;
 }
 
-std::vector<MeshPart> query_mesh_parts(const SceneMesh& scene_mesh, const query::SceneQueryResult& result, bool include_rest) {
+void apply_query(SceneMesh& scene_mesh, const query::SceneQueryResult& result) {
     const size_t n = result.voxel_relevancy.size();
     if (result.voxel_instance.size() != n)
-        throw Error(Status::invalid_argument, fmt::format("query_mesh_parts: the query result has {} relevancy values but {} instance labels",
+        throw Error(Status::invalid_argument, fmt::format("query mesh: the query result has {} relevancy values but {} instance labels",
                                                           n, result.voxel_instance.size()));
     for (uint32_t v : scene_mesh.vertex_voxel)
         if (v >= n)
             throw Error(Status::invalid_argument,
-                        fmt::format("query_mesh_parts: the mesh refers to voxel {} but the query result covers {} voxels "
+                        fmt::format("query mesh: the mesh refers to voxel {} but the query result covers {} voxels "
                                     "(was it made for another scene?)",
                                     v, n));
-    TriangleMesh labelled = scene_mesh.mesh;
-    labelled.relevancy.resize(labelled.num_vertices());
-    labelled.labels.resize(labelled.num_vertices());
-    for (size_t i = 0; i < labelled.num_vertices(); ++i) {
-        labelled.relevancy[i] = result.voxel_relevancy[scene_mesh.vertex_voxel[i]];
-        labelled.labels[i] = result.voxel_instance[scene_mesh.vertex_voxel[i]];
+    TriangleMesh& mesh = scene_mesh.mesh;
+    mesh.relevancy.resize(mesh.num_vertices());
+    mesh.labels.resize(mesh.num_vertices());
+    for (size_t i = 0; i < mesh.num_vertices(); ++i) {
+        mesh.relevancy[i] = result.voxel_relevancy[scene_mesh.vertex_voxel[i]];
+        mesh.labels[i] = result.voxel_instance[scene_mesh.vertex_voxel[i]];
     }
+}
+
+std::vector<MeshPart> query_mesh_parts(const SceneMesh& scene_mesh, const query::SceneQueryResult& result, bool include_rest) {
+    SceneMesh labelled_mesh = scene_mesh;
+    apply_query(labelled_mesh, result);
+    const TriangleMesh& labelled = labelled_mesh.mesh;
+    const size_t n = result.voxel_relevancy.size();
     std::vector<MeshPart> parts;
     const size_t triangles = labelled.num_triangles();
     std::vector<uint8_t> in_instance(triangles, 0);

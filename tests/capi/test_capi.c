@@ -360,6 +360,85 @@ static void test_cancel(langsvr_context* ctx) {
     CHECK(scene == NULL && calls == 1);
 }
 
+/* Surface meshes of a trained scene: arrays of consistent sizes, the query's per-vertex answer,
+ * saving by extension, argument errors. */
+static void test_mesh(const langsvr_scene* scene, const langsvr_query_result* query) {
+    langsvr_mesh_options o;
+    langsvr_mesh* mesh = NULL;
+    langsvr_mesh* labelled = NULL;
+    uint64_t vertices = 0, count = 0, triangles = 0, k;
+    const float* positions;
+    const uint32_t* tri;
+    const int32_t* labels;
+    const float* relevancy;
+    langsvr_camera cam;
+    char path[1200];
+    int ok = 1;
+
+    CHECK_OK(langsvr_mesh_options_init(&o, sizeof o));
+    CHECK(o.min_alpha == 0.5f && o.cameras == NULL && o.query == NULL);
+    REQUIRE(langsvr_mesh_extract(&mesh, scene, &o) == LANGSVR_OK);
+    positions = langsvr_mesh_positions(mesh, &vertices);
+    tri = langsvr_mesh_triangles(mesh, &triangles);
+    CHECK(vertices > 0 && triangles > 0 && positions != NULL && tri != NULL);
+    for (k = 0; k < triangles * 3; ++k) ok &= tri[k] < vertices;
+    for (k = 0; k < vertices * 3; ++k) ok &= isfinite(positions[k]);
+    CHECK(ok);
+    CHECK(langsvr_mesh_normals(mesh, &count) != NULL && count == vertices);
+    CHECK(langsvr_mesh_colors(mesh, &count) != NULL && count == vertices);
+    CHECK(langsvr_mesh_relevancy(mesh, &count) == NULL && count == 0); /* no query */
+    CHECK(langsvr_mesh_labels(mesh, &count) == NULL && count == 0);
+    scratch_path(path, sizeof path, "capi_mesh.glb");
+    CHECK_OK(langsvr_mesh_save(mesh, path));
+    remove(path);
+    scratch_path(path, sizeof path, "capi_mesh.obj");
+    CHECK_STATUS(langsvr_mesh_save(mesh, path), LANGSVR_ERROR_INVALID_ARGUMENT);
+    CHECK(strstr(langsvr_last_error(), "capi_mesh.obj") != NULL);
+
+    /* With the query: relevancy in (0, 1) and labels in [-1, instances) on every vertex; the
+     * same surface as without. Explicit cameras work as the stored ones do. */
+    REQUIRE(langsvr_scene_get_camera(scene, 0, &cam) == LANGSVR_OK);
+    o.query = query;
+    REQUIRE(langsvr_mesh_extract(&labelled, scene, &o) == LANGSVR_OK);
+    CHECK(langsvr_mesh_positions(labelled, &count) != NULL && count == vertices);
+    relevancy = langsvr_mesh_relevancy(labelled, &count);
+    CHECK(relevancy != NULL && count == vertices);
+    labels = langsvr_mesh_labels(labelled, &count);
+    CHECK(labels != NULL && count == vertices);
+    ok = 1;
+    for (k = 0; relevancy && labels && k < vertices; ++k)
+        ok &= relevancy[k] > 0.0f && relevancy[k] < 1.0f && labels[k] >= -1 && labels[k] < langsvr_query_result_num_instances(query);
+    CHECK(ok);
+    scratch_path(path, sizeof path, "capi_mesh.ply");
+    CHECK_OK(langsvr_mesh_save(labelled, path));
+    remove(path);
+    langsvr_mesh_release(labelled);
+    o.query = NULL;
+    o.cameras = &cam;
+    o.num_cameras = 1;
+    CHECK_OK(langsvr_mesh_extract(&labelled, scene, &o));
+    langsvr_mesh_release(labelled);
+
+    /* Argument errors leave *out NULL. */
+    labelled = mesh;
+    o.cameras = NULL;
+    CHECK_STATUS(langsvr_mesh_extract(&labelled, scene, &o), LANGSVR_ERROR_INVALID_ARGUMENT); /* 1 camera, NULL */
+    CHECK(labelled == NULL);
+    o.num_cameras = 0;
+    o.band = -1.0f;
+    CHECK_STATUS(langsvr_mesh_extract(&labelled, scene, &o), LANGSVR_ERROR_INVALID_ARGUMENT);
+    o.band = 0.0f;
+    cam.fx = -1.0;
+    o.cameras = &cam;
+    o.num_cameras = 1;
+    CHECK_STATUS(langsvr_mesh_extract(&labelled, scene, &o), LANGSVR_ERROR_INVALID_ARGUMENT);
+    CHECK(strstr(langsvr_last_error(), "focal length") != NULL);
+    CHECK_STATUS(langsvr_mesh_extract(&labelled, NULL, NULL), LANGSVR_ERROR_INVALID_ARGUMENT);
+    CHECK_STATUS(langsvr_mesh_save(NULL, "x.glb"), LANGSVR_ERROR_INVALID_ARGUMENT);
+    langsvr_mesh_release(NULL);
+    langsvr_mesh_release(mesh);
+}
+
 static void test_round_trip_and_query(void) {
     langsvr_context* ctx = NULL;
     langsvr_train_options t;
@@ -385,6 +464,7 @@ static void test_round_trip_and_query(void) {
 
     REQUIRE(langsvr_context_create(&ctx, NULL) == LANGSVR_OK);
     tiny_train_options(&t);
+    t.iterations = 200; /* enough for opaque surfaces, so test_mesh gets a non-empty mesh */
     REQUIRE(langsvr_train(&scene, ctx, "synth", &t) == LANGSVR_OK);
     REQUIRE(scene != NULL);
     CHECK(strcmp(langsvr_last_error(), "") == 0);
@@ -489,6 +569,8 @@ static void test_round_trip_and_query(void) {
     q.voxel_threshold = 2.0f;
     CHECK_STATUS(langsvr_query_text(&plain, scene, "red ball", &q), LANGSVR_ERROR_INVALID_ARGUMENT);
     CHECK(plain == NULL);
+
+    test_mesh(scene, result);
 
     /* Release the scene before the result: the result keeps the scene (and its context) alive
      * and is still readable. */

@@ -48,11 +48,14 @@ SceneMesh extract_scene_mesh(const VoxelScene& scene, const std::vector<Camera>&
                              const SceneMeshOptions& options = {}, const MeshProgress& progress = nullptr);
 
 /// The query's 3D answer on the mesh: every vertex gets the relevancy of its voxel and, in
-/// `labels`, the instance index of its voxel (-1 outside every instance). Returns one part per
+/// `labels`, the instance index of its voxel (-1 outside every instance). Throws
+/// Error(invalid_argument) if the result's per-voxel arrays do not cover the mesh's voxels.
+void apply_query(SceneMesh& scene_mesh, const query::SceneQueryResult& result);
+
+/// The mesh labelled by apply_query, split by instance. Returns one part per
 /// instance, "instance_<i>" (best match first) with label i, holding the triangles whose voxel is
 /// in instance i (vertices renumbered, attributes kept), then, if include_rest, a part "rest"
-/// (label -1) with the remaining triangles. Throws Error(invalid_argument) if the result's
-/// per-voxel arrays do not match the mesh's voxel indices.
+/// (label -1) with the remaining triangles. Errors as apply_query.
 std::vector<MeshPart> query_mesh_parts(const SceneMesh& scene_mesh, const query::SceneQueryResult& result, bool include_rest);
 
 /// The sub-mesh of the triangles with keep[t] != 0 (vertices renumbered in order of first use,
