@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "bench_common.h"
+#include "langsvr/io/lsvr_file.h"
 #include "langsvr/io/mesh_io.h"
 #include "langsvr/mesh/geometry_metrics.h"
 #include "langsvr/mesh/mesh_render.h"
@@ -38,6 +39,7 @@ Trains the procedural room once per configuration and compares its geometry with
 Metrics (held-out views unless noted): depth AbsRel of the opacity-normalized depth, mean normal
 angle error (degrees), PSNR; mesh (extract_scene_mesh over the training views) Chamfer distance
 and F-score at 1% of the room's size against samples of the analytic surfaces every camera sees.
+Each run writes DIR/<run>/scene.lsvr, mesh.glb and mesh_vs_render.png (mesh | render | photo).
 
 options:
   --iterations N      training iterations per run (default 2000)
@@ -145,6 +147,7 @@ RunResult run_one(const RunConfig& config, const synth::SynthScene& room, const 
     // Files a user can open: the mesh, and the mesh next to the scene render and the truth.
     const fs::path dir = out_dir / config.name;
     fs::create_directories(dir);
+    write_scene_file((dir / "scene.lsvr").string(), trainer.export_scene());
     write_mesh_gltf((dir / "mesh.glb").string(), {MeshPart{"scene", -1, mesh.mesh}});
     const Camera& view = data.test[0].camera;
     raster::RenderResult<float> r;
@@ -152,7 +155,7 @@ RunResult run_one(const RunConfig& config, const synth::SynthScene& room, const 
     const Image8 render = to_png_image(r.rgb, view.width, view.height);
     write_png((dir / "mesh_vs_render.png").string(),
               side_by_side(side_by_side(render_mesh(mesh.mesh, view), render, 4, 255), data.test[0].image, 4, 255));
-    fmt::print("  wrote {}/mesh.glb and mesh_vs_render.png (mesh | render | photo)\n", dir.string());
+    fmt::print("  wrote {}/scene.lsvr, mesh.glb and mesh_vs_render.png (mesh | render | photo)\n", dir.string());
     return res;
 }
 

@@ -221,18 +221,29 @@ TsdfField fuse_tsdf(const Grid& grid, const std::vector<DepthView>& views, const
                     fmt::format("fuse_tsdf: border_crop must be in [0, 0.5) (is {})", options.border_crop));
     for (size_t i = 0; i < views.size(); ++i) check_view(views[i], i);
 
-    double band = options.band;
-    if (band == 0) {
-        int finest = 1;
-        for (uint8_t level : grid.levels) finest = std::max(finest, int(level));
-        band = 5 * grid.level_size(finest);
+    if (!(options.band_voxels > 0) || !std::isfinite(options.band_voxels))
+        throw Error(Status::invalid_argument, fmt::format("fuse_tsdf: band_voxels must be > 0 (is {})", options.band_voxels));
+    const size_t num_points = grid.num_points();
+    // The band at each point: fixed, or band_voxels x the largest voxel that has it as a corner, so
+    // a coarse voxel's corners see the surface inside it instead of all clamping to +1.
+    std::vector<double> point_band(num_points, options.band);
+    if (options.band == 0) {
+        std::vector<uint8_t> coarsest(num_points, uint8_t(255));
+        for (size_t v = 0; v < grid.num_voxels(); ++v)
+            for (int c = 0; c < 8; ++c) {
+                uint8_t& level = coarsest[grid.corners[v * 8 + size_t(c)]];
+                level = std::min(level, grid.levels[v]);
+            }
+        for (size_t p = 0; p < num_points; ++p)
+            point_band[p] = coarsest[p] == 255 ? 0.0 : options.band_voxels * grid.level_size(coarsest[p]);
     }
 
-    const size_t num_points = grid.num_points();
     TsdfField field;
     field.sdf.assign(num_points, 1.f);
     field.weight.assign(num_points, 0.f);
     parallel_for(num_points, [&](size_t p, int) {
+        const double band = point_band[p];
+        if (!(band > 0)) return;
         const Vec3d x = grid.point_position(p);
         // Views are visited in order and summed in double, so the result is the same on any thread.
         double weight_sum = 0, weighted_sdf = 0;

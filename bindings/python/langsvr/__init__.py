@@ -80,6 +80,7 @@ __all__ = [
     "Scene",
     "Instance",
     "QueryResult",
+    "Mesh",
     "train",
 ]
 
@@ -788,6 +789,51 @@ class Scene(_Handle):
         del c_cam
         return QueryResult(handle, self, camera)
 
+    def extract_mesh(
+        self,
+        cameras: Optional[Sequence[Camera]] = None,
+        band: float = 0.0,
+        min_alpha: float = 0.5,
+        all_voxels: bool = False,
+        query: Optional["QueryResult"] = None,
+    ) -> "Mesh":
+        """The scene's surface as a triangle mesh: the median depth of every camera fused into a
+        truncated signed distance at the grid points, then marching cubes in each voxel.
+
+        Args:
+            cameras: views to fuse; None uses the cameras stored in the scene.
+            band: truncation distance in world units (0: 5 of the finest voxels).
+            min_alpha: pixels less opaque than this are not fused.
+            all_voxels: also mesh the background shells of unbounded scenes.
+            query: a result of this scene; then every vertex carries its relevancy and instance
+                label, and :meth:`Mesh.save` writes one part per instance plus "rest".
+        """
+        opts = _ffi.langsvr_mesh_options()
+        _call(lib.langsvr_mesh_options_init, byref(opts), sizeof(opts))
+        c_cams = None
+        if cameras is not None:
+            cams = list(cameras)
+            if not all(isinstance(c, Camera) for c in cams):
+                raise TypeError("cameras must be langsvr.Camera objects")
+            c_cams = (_ffi.langsvr_camera * len(cams))(*[c._to_c() for c in cams])
+            opts.cameras = ctypes.cast(c_cams, ctypes.POINTER(_ffi.langsvr_camera))
+            opts.num_cameras = len(cams)
+        opts.band = float(band)
+        opts.min_alpha = float(min_alpha)
+        opts.all_voxels = 1 if all_voxels else 0
+        handle = _ffi.mesh_p()
+        with _use(self) as h:
+            if query is not None:
+                if not isinstance(query, QueryResult):
+                    raise TypeError("query must be a langsvr.QueryResult")
+                with _use(query) as q:
+                    opts.query = q
+                    _call_create(lib.langsvr_mesh_release, lib.langsvr_mesh_extract, handle, h, byref(opts))
+            else:
+                _call_create(lib.langsvr_mesh_release, lib.langsvr_mesh_extract, handle, h, byref(opts))
+        del c_cams
+        return Mesh(handle)
+
     def query_embedding(
         self,
         vector: Union[Sequence[float], np.ndarray],
@@ -835,6 +881,69 @@ class Instance:
     center: Vec3  #: centroid
     voxel_count: int
     peak_relevancy: float
+
+
+class Mesh(_Handle):
+    """A surface mesh from :meth:`Scene.extract_mesh`. Array properties return NumPy copies."""
+
+    _retain_fn = lib.langsvr_mesh_retain
+    _release_fn = lib.langsvr_mesh_release
+    _kind = "mesh"
+
+    def _array(self, fn: Any, dtype: Any, per_item: int) -> Optional[np.ndarray]:
+        n = c_uint64()
+        with _use(self) as h:
+            ptr = fn(h, byref(n))
+            if not ptr:
+                return None
+            shape = (n.value, per_item) if per_item > 1 else (n.value,)
+            return np.ctypeslib.as_array(ptr, shape=shape).astype(dtype, copy=True)
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(V, 3) float32 world-space vertex positions."""
+        out = self._array(lib.langsvr_mesh_positions, np.float32, 3)
+        return out if out is not None else np.zeros((0, 3), dtype=np.float32)
+
+    @property
+    def normals(self) -> np.ndarray:
+        """(V, 3) float32 unit vertex normals, towards the free space the cameras look from."""
+        out = self._array(lib.langsvr_mesh_normals, np.float32, 3)
+        return out if out is not None else np.zeros((0, 3), dtype=np.float32)
+
+    @property
+    def colors(self) -> np.ndarray:
+        """(V, 3) uint8 vertex colours (the base colour of each vertex's voxel)."""
+        out = self._array(lib.langsvr_mesh_colors, np.uint8, 3)
+        return out if out is not None else np.zeros((0, 3), dtype=np.uint8)
+
+    @property
+    def triangles(self) -> np.ndarray:
+        """(T, 3) uint32 vertex indices, counter-clockwise seen from the normals' side."""
+        out = self._array(lib.langsvr_mesh_triangles, np.uint32, 3)
+        return out if out is not None else np.zeros((0, 3), dtype=np.uint32)
+
+    @property
+    def relevancy(self) -> Optional[np.ndarray]:
+        """(V,) float32 query relevancy per vertex, or None for a mesh made without a query."""
+        return self._array(lib.langsvr_mesh_relevancy, np.float32, 1)
+
+    @property
+    def labels(self) -> Optional[np.ndarray]:
+        """(V,) int32 query instance per vertex (-1: none), or None without a query."""
+        return self._array(lib.langsvr_mesh_labels, np.int32, 1)
+
+    def save(self, path: PathLike) -> None:
+        """Writes the mesh atomically: .ply, .gltf or .glb by the extension (with a query, one
+        glTF node per instance, "instance_0" the best match, plus "rest")."""
+        p = _path_bytes(path)
+        with _use(self) as h:
+            _call(lib.langsvr_mesh_save, h, p)
+
+    def __repr__(self) -> str:
+        if self.closed:
+            return "<langsvr.Mesh (closed)>"
+        return f"<langsvr.Mesh {len(self.positions)} vertices, {len(self.triangles)} triangles>"
 
 
 class QueryResult(_Handle):

@@ -99,9 +99,14 @@ class langsvr_query_result(Structure):
     """Opaque."""
 
 
+class langsvr_mesh(Structure):
+    """Opaque."""
+
+
 context_p = POINTER(langsvr_context)
 scene_p = POINTER(langsvr_scene)
 query_result_p = POINTER(langsvr_query_result)
+mesh_p = POINTER(langsvr_mesh)
 
 # ---- callbacks --------------------------------------------------------------------------------
 
@@ -183,6 +188,18 @@ class langsvr_query_options(Structure):
         ("voxel_threshold", c_float),
         ("min_opacity", c_float),
         ("relative_threshold", c_float),
+    ]
+
+
+class langsvr_mesh_options(Structure):
+    _fields_ = [
+        ("struct_size", c_uint32),
+        ("cameras", POINTER(langsvr_camera)),
+        ("num_cameras", c_int32),
+        ("band", c_float),
+        ("min_alpha", c_float),
+        ("all_voxels", c_int32),
+        ("query", query_result_p),
     ]
 
 
@@ -307,6 +324,18 @@ _FUNCTIONS = [
     ),
     ("langsvr_query_result_save_ply", langsvr_status, [query_result_p, c_char_p]),
     ("langsvr_query_result_save_voxels", langsvr_status, [query_result_p, c_char_p]),
+    # meshes
+    ("langsvr_mesh_options_init", langsvr_status, [POINTER(langsvr_mesh_options), c_uint32]),
+    ("langsvr_mesh_extract", langsvr_status, [POINTER(mesh_p), scene_p, POINTER(langsvr_mesh_options)]),
+    ("langsvr_mesh_retain", None, [mesh_p]),
+    ("langsvr_mesh_release", None, [mesh_p]),
+    ("langsvr_mesh_positions", POINTER(c_float), [mesh_p, POINTER(c_uint64)]),
+    ("langsvr_mesh_normals", POINTER(c_float), [mesh_p, POINTER(c_uint64)]),
+    ("langsvr_mesh_colors", POINTER(c_uint8), [mesh_p, POINTER(c_uint64)]),
+    ("langsvr_mesh_triangles", POINTER(c_uint32), [mesh_p, POINTER(c_uint64)]),
+    ("langsvr_mesh_relevancy", POINTER(c_float), [mesh_p, POINTER(c_uint64)]),
+    ("langsvr_mesh_labels", POINTER(c_int32), [mesh_p, POINTER(c_uint64)]),
+    ("langsvr_mesh_save", langsvr_status, [mesh_p, c_char_p]),
     # training
     ("langsvr_train_options_init", langsvr_status, [POINTER(langsvr_train_options), c_uint32]),
     (

@@ -67,6 +67,14 @@ def shared_scene() -> Any:
     return _shared["scene"]
 
 
+def surface_scene() -> Any:
+    """The tiny procedural scene trained long enough (200 iterations) for opaque surfaces."""
+    if "surface" not in _shared:
+        shared_scene()
+        _shared["surface"] = langsvr.train(_shared["ctx"], "synth", **dict(TINY, iterations=200))
+    return _shared["surface"]
+
+
 def rich_scene() -> Any:
     """A tiny procedural scene that keeps its voxels (no pruning), for tests that need many."""
     if "rich" not in _shared:
@@ -486,6 +494,49 @@ class TestRender(Base):
 
 
 # ---- queries ---------------------------------------------------------------------------------
+
+
+class TestMesh(Base):
+    def test_extract_and_save(self) -> None:
+        scene = surface_scene()
+        mesh = scene.extract_mesh()
+        v, t = mesh.positions, mesh.triangles
+        self.assertGreater(len(v), 0)
+        self.assertGreater(len(t), 0)
+        self.assertEqual(v.dtype, np.float32)
+        self.assertEqual(t.dtype, np.uint32)
+        self.assertTrue((t < len(v)).all())
+        self.assertTrue(np.isfinite(v).all())
+        self.assertEqual(mesh.normals.shape, v.shape)
+        np.testing.assert_allclose(np.linalg.norm(mesh.normals, axis=1), 1.0, atol=1e-5)
+        self.assertEqual(mesh.colors.shape, v.shape)
+        self.assertEqual(mesh.colors.dtype, np.uint8)
+        self.assertIsNone(mesh.relevancy)
+        self.assertIsNone(mesh.labels)
+        # Fusing only the first stored camera sees less of the room than fusing all of them.
+        one = scene.extract_mesh(cameras=[scene.camera(0)])
+        self.assertLess(len(one.triangles), len(t))
+        for name in ("m.glb", "m.gltf", "m.ply"):
+            mesh.save(self.tmp / name)
+            self.assertGreater((self.tmp / name).stat().st_size, 100)
+        with self.assertRaises(langsvr.InvalidArgumentError):
+            mesh.save(self.tmp / "m.obj")
+        with self.assertRaises(langsvr.InvalidArgumentError):
+            scene.extract_mesh(band=-1.0)
+        with self.assertRaises(TypeError):
+            scene.extract_mesh(cameras=[1, 2])
+
+    def test_query_labels(self) -> None:
+        scene = surface_scene()
+        r = scene.query_text("red ball")
+        mesh = scene.extract_mesh(query=r)
+        rel, labels = mesh.relevancy, mesh.labels
+        self.assertEqual(rel.shape, (len(mesh.positions),))
+        self.assertTrue(((rel > 0) & (rel < 1)).all())
+        self.assertTrue(((labels >= -1) & (labels < r.num_instances)).all())
+        mesh.save(self.tmp / "q.glb")
+        with self.assertRaises(langsvr.InvalidArgumentError):
+            shared_scene().extract_mesh(query=r)  # a result of another scene
 
 
 class TestQuery(Base):

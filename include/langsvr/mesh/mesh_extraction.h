@@ -29,7 +29,11 @@ struct DepthView {
 };
 
 struct TsdfOptions {
-    double band = 0;           ///< truncation distance in world units; 0: 5 x the smallest voxel size
+    /// Truncation distance in world units; 0: adaptive, band_voxels x the side of the largest voxel
+    /// that has the point as a corner (a fixed band narrower than a coarse voxel would clamp all
+    /// its corners to +1 or drop them, and the surface through it would vanish).
+    double band = 0;
+    double band_voxels = 3;    ///< the adaptive band in voxel sides (> 0); 3 exceeds a voxel's diagonal
     double min_alpha = 0.5;    ///< observations with alpha below this are discarded
     double border_crop = 0.01; ///< fraction of the width (height) ignored at the left and right (top, bottom)
 };
@@ -48,7 +52,7 @@ struct TsdfField {
 ///   - depth is sampled bilinearly between the 4 pixel centres around (u, v) (taps outside the
 ///     image are clamped to its edge); the view is skipped if any of the 4 holds no data (depth
 ///     next to a hole, such as a silhouette against the background, is unreliable);
-///   - sdf = (depth - z) / band; the view is skipped if sdf < -1 (the point is hidden behind the
+///   - sdf = (depth - z) / band (the point's band, see TsdfOptions); the view is skipped if sdf < -1 (the point is hidden behind the
 ///     surface), else sdf is clamped to at most 1;
 ///   - the view's weight is the alpha of the pixel that contains (u, v) (1 if alpha is empty; a
 ///     non-finite alpha counts as 0); the view is skipped if that is below min_alpha or not > 0.
@@ -58,7 +62,7 @@ struct TsdfField {
 /// Throws Error(invalid_argument) naming the view index if a camera is invalid, a depth map is
 /// not 1 channel or its size differs from camera.width x camera.height (resize the camera with
 /// Camera::resized to match), or the alpha map is neither empty nor 1 channel of the depth size;
-/// and if options are out of range (band < 0 or non-finite, min_alpha non-finite, border_crop
+/// and if options are out of range (band < 0 or non-finite, band_voxels not > 0, min_alpha non-finite, border_crop
 /// outside [0, 0.5)).
 TsdfField fuse_tsdf(const Grid& grid, const std::vector<DepthView>& views, const TsdfOptions& options = {});
 

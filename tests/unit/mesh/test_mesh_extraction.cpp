@@ -500,7 +500,7 @@ TEST_CASE("TSDF fusion of analytic sphere renders recovers the sphere") {
         const TsdfField field = fuse_tsdf(grid, views);
         REQUIRE(field.sdf.size() == grid.num_points());
         REQUIRE(field.weight.size() == grid.num_points());
-        const double band = 5 * h;
+        const double band = TsdfOptions{}.band_voxels * h;  // the default adaptive band on a dense grid
         size_t unseen = 0;
         for (size_t p = 0; p < grid.num_points(); ++p) {
             const double dist = norm(grid.point_position(p) - centre) - radius;
@@ -551,6 +551,62 @@ TEST_CASE("TSDF fusion of analytic sphere renders recovers the sphere") {
         CHECK(edges.boundary == 0);
         CHECK(edges.bad == 0);
     }
+}
+
+TEST_CASE("TSDF fusion: the adaptive band meshes coarse voxels that a fine fixed band loses") {
+    // A wall at depth 2 seen head-on, on a grid of coarse voxels (level 3, side 1/8) with a few
+    // subdivided twice (side 1/32). The wall crosses coarse voxels away from their corners.
+    Grid grid = Grid::dense({0.01, -0.02, 2.06}, 1.0, 3);  // coarse voxel faces 6.5 cm before and 6 cm behind the wall
+    for (int split = 0; split < 2; ++split) {
+        std::vector<uint64_t> paths;
+        std::vector<uint8_t> levels;
+        for (size_t v = 0; v < grid.num_voxels(); ++v) {
+            const bool refine = v % 13 == 0 && grid.levels[v] < 5;
+            if (!refine) {
+                paths.push_back(grid.paths[v]);
+                levels.push_back(grid.levels[v]);
+                continue;
+            }
+            for (uint64_t child = 0; child < 8; ++child) {
+                paths.push_back(grid.paths[v] << 3 | child);
+                levels.push_back(uint8_t(grid.levels[v] + 1));
+            }
+        }
+        grid.assign(paths, levels);
+    }
+    const int W = 96, H = 96;
+    DepthView wall;
+    wall.camera = axis_camera({0, 0, 0}, W, H, 96);
+    wall.depth = ImageF(W, H, 1, 2.f);
+    auto straddling_coarse_voxels = [&](const MarchingCubesResult& mc) {
+        std::set<uint32_t> with_triangles(mc.triangle_voxel.begin(), mc.triangle_voxel.end());
+        size_t straddling = 0, meshed = 0;
+        for (size_t v = 0; v < grid.num_voxels(); ++v) {
+            if (grid.levels[v] != 3) continue;
+            const Vec3d lo = grid.voxel_min(v);
+            const double side = grid.voxel_size(v);
+            // Wholly inside the view (with a margin) and cut by the wall.
+            if (!(lo.z < 2 && lo.z + side > 2)) continue;
+            bool inside = true;
+            for (double x : {lo.x, lo.x + side})
+                for (double y : {lo.y, lo.y + side})
+                    for (double z : {lo.z, lo.z + side}) inside &= std::abs(x / z) < 0.45 && std::abs(y / z) < 0.45;
+            if (!inside) continue;
+            ++straddling;
+            meshed += with_triangles.count(uint32_t(v));
+        }
+        return std::make_pair(straddling, meshed);
+    };
+    const TsdfField adaptive = fuse_tsdf(grid, {wall});
+    const auto [straddling, meshed] = straddling_coarse_voxels(marching_cubes(grid, adaptive.sdf, 0.f, &adaptive.weight));
+    REQUIRE(straddling > 4);
+    CHECK(meshed == straddling);
+    TsdfOptions fine;
+    fine.band = grid.level_size(5);  // a quarter of a coarse voxel: its corners clamp or drop
+    const TsdfField fixed = fuse_tsdf(grid, {wall}, fine);
+    CHECK(straddling_coarse_voxels(marching_cubes(grid, fixed.sdf, 0.f, &fixed.weight)).second < straddling / 2);
+    fine.band_voxels = 0;
+    CHECK_THROWS_WITH_AS(fuse_tsdf(grid, {wall}, fine), doctest::Contains("band_voxels"), Error);
 }
 
 TEST_CASE("TSDF fusion: truncation, occlusion, alpha threshold, border crop and weighted mean") {

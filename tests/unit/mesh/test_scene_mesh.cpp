@@ -57,7 +57,8 @@ TEST_CASE("extract_scene_mesh: a ball of opaque voxels meshes onto its surface, 
         REQUIRE(m.vertex_voxel.size() == m.mesh.num_vertices());
         REQUIRE(m.mesh.colors.size() == m.mesh.num_vertices());
         // The opaque region is the ball grown by up to one voxel (a corner inside makes the voxel
-        // dense near it), and the surface the views see lies between the two spheres.
+        // dense near it). The median depth is the midpoint of the voxel segment where T crosses
+        // 0.5, so the fused surface may also sit up to about a voxel inside the ball.
         double worst_inside = 0, worst_outside = 0;
         size_t inward = 0;
         double mean_facing = 0;
@@ -79,7 +80,7 @@ TEST_CASE("extract_scene_mesh: a ball of opaque voxels meshes onto its surface, 
         CHECK(double(inward) < 0.02 * double(m.mesh.num_vertices()));
         MESSAGE("radius " << radius << ": vertices between " << -worst_inside / h << " and " << worst_outside / h
                           << " voxels off the sphere");
-        CHECK(worst_inside < 0.75 * h);
+        CHECK(worst_inside < 1.0 * h);
         CHECK(worst_outside < 1.5 * h);
     }
     CHECK_THROWS_WITH_AS(extract_scene_mesh(ball_scene({0, 0, 0}, 0.5, 1), {}), doctest::Contains("no cameras"), Error);
