@@ -233,13 +233,13 @@ int run(int argc, char** argv) {
                               {"mesh (s)", &RunResult::mesh_seconds, "{:.1f}"}};
     std::string header = "| metric |", rule = "|---|";
     for (const RunResult& r : results) {
-        header += " " + r.name + " |";
+        header += fmt::format(" {} |", r.name);
         rule += "---|";
     }
     fmt::print("\n{}\n{}\n", header, rule);
     for (const Metric& m : metrics) {
         std::string line = fmt::format("| {} |", m.name);
-        for (const RunResult& r : results) line += " " + fmt::format(fmt::runtime(m.format), r.*m.value) + " |";
+        for (const RunResult& r : results) line += fmt::format(" {} |", fmt::format(fmt::runtime(m.format), r.*m.value));
         fmt::print("{}\n", line);
     }
     std::string line = "| voxels / mesh triangles |";

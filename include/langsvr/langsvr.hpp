@@ -134,6 +134,7 @@ struct Images {
     std::vector<float> feature;     ///< feature_dim floats per pixel
     std::vector<float> confidence;  ///< in (0, 1)
     std::vector<float> alpha;       ///< opacity
+    std::vector<float> median_depth;  ///< z-depth where the transmittance falls to 0.5, 0 where it never does
 };
 
 // ---- option structs: the C structs with their defaults filled in ----------------------------------
@@ -149,6 +150,13 @@ struct ContextOptions : langsvr_context_options {
 struct QueryOptions : langsvr_query_options {
     QueryOptions() : langsvr_query_options{} {
         check(langsvr_query_options_init(this, uint32_t(sizeof(langsvr_query_options))));
+    }
+};
+
+/// langsvr_mesh_options with defaults (the scene's cameras, adaptive band, alpha 0.5).
+struct MeshOptions : langsvr_mesh_options {
+    MeshOptions() : langsvr_mesh_options{} {
+        check(langsvr_mesh_options_init(this, uint32_t(sizeof(langsvr_mesh_options))));
     }
 };
 
@@ -184,6 +192,11 @@ template <>
 struct HandleTraits<langsvr_query_result> {
     static void retain(langsvr_query_result* h) noexcept { langsvr_query_result_retain(h); }
     static void release(langsvr_query_result* h) noexcept { langsvr_query_result_release(h); }
+};
+template <>
+struct HandleTraits<langsvr_mesh> {
+    static void retain(langsvr_mesh* h) noexcept { langsvr_mesh_retain(h); }
+    static void release(langsvr_mesh* h) noexcept { langsvr_mesh_release(h); }
 };
 
 /// One counted reference to a C handle.
@@ -352,6 +365,63 @@ private:
     using Handle::Handle;
 };
 
+/// A surface mesh extracted from a scene (Scene::extract_mesh).
+class Mesh : public detail::Handle<langsvr_mesh> {
+public:
+    Mesh() noexcept = default;
+    static Mesh adopt(langsvr_mesh* handle) noexcept { return Mesh(handle, Adopt{}); }
+    static Mesh share(langsvr_mesh* handle) noexcept {
+        langsvr_mesh_retain(handle);
+        return adopt(handle);
+    }
+
+    /// Vertex positions, 3 floats each (count = vertices).
+    ArrayView<float> positions() const {
+        ArrayView<float> v;
+        v.data = langsvr_mesh_positions(checked("Mesh::positions"), &v.count);
+        v.count *= 3;
+        return v;
+    }
+    /// Unit vertex normals, 3 floats each.
+    ArrayView<float> normals() const {
+        ArrayView<float> v;
+        v.data = langsvr_mesh_normals(checked("Mesh::normals"), &v.count);
+        v.count *= 3;
+        return v;
+    }
+    /// 8-bit vertex colours, 3 bytes each.
+    ArrayView<uint8_t> colors() const {
+        ArrayView<uint8_t> v;
+        v.data = langsvr_mesh_colors(checked("Mesh::colors"), &v.count);
+        v.count *= 3;
+        return v;
+    }
+    /// Triangle vertex indices, 3 each.
+    ArrayView<uint32_t> triangles() const {
+        ArrayView<uint32_t> v;
+        v.data = langsvr_mesh_triangles(checked("Mesh::triangles"), &v.count);
+        v.count *= 3;
+        return v;
+    }
+    /// Per-vertex query relevancy; empty for a mesh made without a query.
+    ArrayView<float> relevancy() const {
+        ArrayView<float> v;
+        v.data = langsvr_mesh_relevancy(checked("Mesh::relevancy"), &v.count);
+        return v;
+    }
+    /// Per-vertex query instance (-1: none); empty without a query.
+    ArrayView<int32_t> labels() const {
+        ArrayView<int32_t> v;
+        v.data = langsvr_mesh_labels(checked("Mesh::labels"), &v.count);
+        return v;
+    }
+    /// Writes .ply, .gltf or .glb by the extension (with a query, one glTF node per instance).
+    void save(const std::string& path) const { check(langsvr_mesh_save(checked("Mesh::save"), path.c_str())); }
+
+private:
+    using Handle::Handle;
+};
+
 /// A loaded or trained scene: immutable, renderable and queryable from many threads.
 class Scene : public detail::Handle<langsvr_scene> {
 public:
@@ -408,6 +478,7 @@ public:
         b.feature = take(LANGSVR_CHANNEL_FEATURE, out.feature, std::size_t(out.feature_dim > 0 ? out.feature_dim : 0));
         b.confidence = take(LANGSVR_CHANNEL_CONFIDENCE, out.confidence, 1);
         b.alpha = take(LANGSVR_CHANNEL_ALPHA, out.alpha, 1);
+        b.median_depth = take(LANGSVR_CHANNEL_MEDIAN_DEPTH, out.median_depth, 1);
         render_into(camera, b);
         return out;
     }
@@ -426,6 +497,13 @@ public:
         langsvr_query_result* handle = nullptr;
         check(langsvr_query_text(&handle, checked("Scene::query"), text.c_str(), &options));
         return QueryResult::adopt(handle);
+    }
+    /// The scene's surface: median depth of the cameras (default: the stored ones) fused at the
+    /// grid points, then marching cubes; options.query attaches a query's answer per vertex.
+    Mesh extract_mesh(const langsvr_mesh_options& options = MeshOptions()) const {
+        langsvr_mesh* handle = nullptr;
+        check(langsvr_mesh_extract(&handle, checked("Scene::extract_mesh"), &options));
+        return Mesh::adopt(handle);
     }
     /// The same for a caller-computed embedding (e.g. from the engine's own CLIP).
     QueryResult query_embedding(const std::vector<float>& embedding,

@@ -3,6 +3,7 @@
 // header of the C++ core. Instantiates the inline members an engine uses.
 #include "langsvr/langsvr.hpp"
 
+#include <algorithm>
 #include <type_traits>
 
 static_assert(std::is_nothrow_move_constructible_v<langsvr::api::Scene>);
@@ -28,6 +29,13 @@ int langsvr_cpp17_usage(const char* path) {
             scene.render(cam, LANGSVR_CHANNEL_RGB | LANGSVR_CHANNEL_DEPTH | LANGSVR_CHANNEL_FEATURE);
         const std::vector<float> rgb = scene.render_rgb(cam);
         const api::QueryResult q = scene.query("red ball", &cam);
+        api::MeshOptions mo;
+        mo.query = q.get();
+        const api::Mesh mesh = scene.extract_mesh(mo);
+        mesh.save("mesh.glb");
+        float extent = 0;
+        for (float p : mesh.positions()) extent = std::max(extent, p);
+        for (int32_t l : mesh.labels()) extent += float(l) * 0.0f;
         api::QueryOptions qo;
         qo.voxel_threshold = 0.6f;
         const api::QueryResult q2 = scene.query_embedding(std::vector<float>(512, 1.0f), qo);
