@@ -292,3 +292,37 @@ TEST_CASE("langsvr synth writes a room that train and eval-ovs run on as on a re
     CHECK(nocam.code != 0);
     CHECK(nocam.err.find("no camera named 'eval_00000'") != std::string::npos);
 }
+
+TEST_CASE("langsvr mesh writes the surface, and with --query one glTF node per matching object") {
+    REQUIRE_CLI();
+    TempDir dir;
+    // Long enough (200 iterations) for opaque surfaces, with the room's language features.
+    const std::string run = dir.file("run");
+    REQUIRE(run_cli("train " + kData + " --iterations 200 --out '" + run + "'").code == 0);
+    const std::string scene = (fs::path(run) / "scene.lsvr").string();
+    const std::string glb = dir.file("room.glb"), ply = dir.file("room.ply"), ball = dir.file("ball.gltf");
+    const CliResult m = run_cli("mesh --scene '" + scene + "' --out '" + glb + "'");
+    CHECK(m.code == 0);
+    std::smatch counts;
+    REQUIRE(std::regex_search(m.out, counts, std::regex(R"(([0-9]+) vertices, ([0-9]+) triangles)")));
+    CHECK(std::stol(counts[1].str()) > 0);
+    CHECK(std::stol(counts[2].str()) > 0);
+    const std::vector<uint8_t> bytes = read_file_bytes(glb);
+    REQUIRE(bytes.size() > 12);
+    CHECK(std::string(bytes.begin(), bytes.begin() + 4) == "glTF");
+    CHECK(run_cli("mesh --scene '" + scene + "' --out '" + ply + "' " + kData).code == 0);  // cameras from --data
+    CHECK(read_file_text(ply).rfind("ply\n", 0) == 0);
+    const CliResult q = run_cli("mesh --scene '" + scene + "' --query 'red ball' --out '" + ball + "'");
+    CHECK(q.code == 0);
+    CHECK(q.out.find("rest:") != std::string::npos);
+    const std::string gltf = read_file_text(ball);
+    CHECK(gltf.find("\"rest\"") != std::string::npos);
+    CHECK(gltf.find("_RELEVANCY") != std::string::npos);
+
+    const CliResult bad = run_cli("mesh --scene '" + scene + "' --out '" + dir.file("room.obj") + "'");
+    CHECK(bad.code == 2);
+    CHECK(bad.err.find("room.obj") != std::string::npos);
+    const CliResult missing = run_cli("mesh --scene '" + dir.file("none.lsvr") + "' --out '" + glb + "'");
+    CHECK(missing.code != 0);
+    CHECK(missing.err.find("none.lsvr") != std::string::npos);
+}

@@ -6,6 +6,8 @@
 #include <set>
 #include <vector>
 
+#include "../io/mesh_fixtures.h"
+#include "langsvr/io/mesh_io.h"
 #include "langsvr/mesh/scene_mesh.h"
 #include "langsvr/query/scene_query.h"
 #include "test_support.h"
@@ -129,6 +131,30 @@ TEST_CASE("query_mesh_parts: one part per instance plus the rest, partitioning t
     }
     CHECK(triangles == m.mesh.num_triangles());
     CHECK(query_mesh_parts(m, q, false).size() == 2);
+
+    // The parts as files: a valid glTF (bounds, indices, counts) with one node per part whose
+    // attributes read back exactly, and a PLY with every vertex and the label property.
+    test::TempDir dir;
+    const std::string glb = dir.file("query.glb"), ply = dir.file("query.ply");
+    write_mesh(glb, parts);
+    write_mesh(ply, parts);
+    const tinygltf::Model model = test::check_gltf_valid(glb);
+    CHECK(model.nodes.size() == 3);
+    const std::vector<MeshPart> back = read_mesh_gltf(glb);
+    REQUIRE(back.size() == parts.size());
+    for (size_t i = 0; i < parts.size(); ++i) {
+        CHECK(back[i].name == parts[i].name);
+        CHECK(back[i].mesh.indices == parts[i].mesh.indices);
+        CHECK(back[i].mesh.labels == parts[i].mesh.labels);
+        CHECK(back[i].mesh.relevancy == parts[i].mesh.relevancy);
+    }
+    const test::PlyFile file = test::read_ply(ply);
+    size_t vertices = 0;
+    for (const MeshPart& part : parts) vertices += part.mesh.num_vertices();
+    CHECK(file.vertex.at("x").size() == vertices);
+    CHECK(file.vertex.count("label") == 1);
+    CHECK(file.faces.size() == triangles);
+    CHECK_THROWS_WITH_AS(write_mesh(dir.file("query.obj"), parts), doctest::Contains("query.obj"), Error);
     q.voxel_instance.pop_back();
     CHECK_THROWS_WITH_AS(query_mesh_parts(m, q, true), doctest::Contains("instance labels"), Error);
 }
