@@ -49,6 +49,7 @@ const std::vector<Field>& fields() {
         LANGSVR_FIELD("codec_lr", o.codec_lr),
         LANGSVR_FIELD("codec_heldout_fraction", o.codec_heldout_fraction),
         LANGSVR_FIELD("language_moves_geometry", o.language_moves_geometry),
+        LANGSVR_FIELD("language_stage_from", o.language_stage_from),
         LANGSVR_FIELD("lr_density", o.lr_density),
         LANGSVR_FIELD("lr_sh0", o.lr_sh0),
         LANGSVR_FIELD("lr_shs", o.lr_shs),

@@ -49,6 +49,7 @@ void validate_options(const TrainOptions& o) {
     if (!(o.lambda_pattern >= 0) || !std::isfinite(o.lambda_pattern)) bad("lambda_pattern must be finite and >= 0");
     if (!(o.lambda_depth_normal >= 0) || !std::isfinite(o.lambda_depth_normal)) bad("lambda_depth_normal must be finite and >= 0");
     if (!(o.depth_normal_from >= 0 && o.depth_normal_from <= 1)) bad("depth_normal_from must be in [0, 1]");
+    if (!(o.language_stage_from >= 0 && o.language_stage_from < 1)) bad("language_stage_from must be in [0, 1)");
     if (o.codec != "pca" && o.codec != "autoencoder") bad(fmt::format("codec '{}' must be pca or autoencoder", o.codec));
 }
 
@@ -299,8 +300,11 @@ bool Trainer::step(TrainProgress* progress) {
     const auto start = Clock::now();
     const uint32_t view_index = next_view();
     const View& view = m_dataset.train[view_index];
-    const bool use_language = m_language.has_value();
     const int it = ++m_state.iteration;
+    // Two-stage mode: RGB only first, then the language fields alone on the frozen reconstruction.
+    const bool two_stage = m_options.language_stage_from > 0;
+    const bool lifting = two_stage && it > int(m_options.language_stage_from * m_options.iterations);
+    const bool use_language = m_language.has_value() && (!two_stage || lifting);
     raster::RenderSettings settings = render_settings();
     settings.lambda_color_concentration = m_options.lambda_color_concentration;
     settings.language_moves_geometry = m_options.language_moves_geometry;
@@ -425,11 +429,14 @@ bool Trainer::step(TrainProgress* progress) {
 
     const double lr_scale = it > int(m_options.lr_decay_at * m_options.iterations) ? 0.1 : 1.0;
     optim::AdamSettings adam;
-    adam.lr = m_options.lr_density * lr_scale;
-    optim::adam_step(m_scene.fields.density, g_density, m_state.density, adam);
-    adam.lr = m_options.lr_sh0 * lr_scale;
-    optim::adam_step(m_scene.fields.sh.data(), g_sh.data(), m_scene.num_voxels(), raster::kShCoeffStride, 0, 3, m_state.sh0, adam);
-    if (m_scene.active_sh_degree > 0) {
+    if (!lifting) {
+        adam.lr = m_options.lr_density * lr_scale;
+        optim::adam_step(m_scene.fields.density, g_density, m_state.density, adam);
+        adam.lr = m_options.lr_sh0 * lr_scale;
+        optim::adam_step(m_scene.fields.sh.data(), g_sh.data(), m_scene.num_voxels(), raster::kShCoeffStride, 0, 3, m_state.sh0,
+                         adam);
+    }
+    if (!lifting && m_scene.active_sh_degree > 0) {
         adam.lr = m_options.lr_shs * lr_scale;
         optim::adam_step(m_scene.fields.sh.data(), g_sh.data(), m_scene.num_voxels(), raster::kShCoeffStride, 3,
                          raster::kShCoeffStride, m_state.shs, adam);
@@ -452,8 +459,9 @@ bool Trainer::step(TrainProgress* progress) {
     TrainProgress& p = progress ? *progress : local;
     p.event.clear();
     const int adapt = scaled(m_options.adapt_every);
-    if (it % adapt == 0 && it <= m_options.iterations - adapt / 2) adapt_structure(&p);
-    if (it % adapt == 0 && m_scene.active_sh_degree < std::min(kMaxShDegree, m_options.sh_degree_max)) m_scene.active_sh_degree += 1;
+    if (!lifting && it % adapt == 0 && it <= m_options.iterations - adapt / 2) adapt_structure(&p);
+    if (!lifting && it % adapt == 0 && m_scene.active_sh_degree < std::min(kMaxShDegree, m_options.sh_degree_max))
+        m_scene.active_sh_degree += 1;
 
     m_state.elapsed_seconds += std::chrono::duration<double>(Clock::now() - start).count();
     p.iteration = it;

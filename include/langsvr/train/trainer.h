@@ -72,6 +72,12 @@ struct TrainOptions {
     /// Let L_f and L_c move the densities too. Off by default: with noisy, partly inconsistent
     /// 2D masks it cost 4.3 dB held-out PSNR on the procedural room (docs/benchmarks.md).
     bool language_moves_geometry = false;
+    /// 0 (LangSVR): language is distilled jointly with RGB from the first iteration, in one stage.
+    /// In (0, 1): the two-stage baseline of "features lifted after reconstruction": RGB only
+    /// until this fraction of the run, then only the language fields (feature, confidence,
+    /// modulation) train, on frozen geometry and colour (no density or SH steps, no structure
+    /// changes).
+    double language_stage_from = 0;
     // Learning rates (Adam)
     double lr_density = 0.025;
     double lr_sh0 = 0.01;

@@ -119,3 +119,27 @@ TEST_CASE("language training: bad levels and dimensions are refused with a clear
     o.feature_dim = 600;
     CHECK_THROWS_AS(Trainer(s.dataset, o), Error);
 }
+
+TEST_CASE("language training in two stages: RGB only first, then the language fields alone on frozen geometry") {
+    const Dataset& data = tiny_language_scene().dataset;
+    TrainOptions o = tiny_language_options(40);
+    o.language_stage_from = 0.5;  // iterations 1..20 RGB only, 21..40 language only
+    Trainer t(data, o);
+    for (int it = 1; it <= 20; ++it) REQUIRE(t.step());
+    for (float f : t.scene().fields.feature) REQUIRE(f == 0.0f);  // not trained yet
+    const VoxelScene reconstructed = t.scene();
+    t.run();
+    const VoxelScene& lifted = t.scene();
+    // Geometry and colour are frozen: same grid, densities and SH bit for bit.
+    CHECK(lifted.grid.paths == reconstructed.grid.paths);
+    CHECK(same_bits(lifted.fields.density, reconstructed.fields.density));
+    CHECK(same_bits(lifted.fields.sh, reconstructed.fields.sh));
+    CHECK(lifted.active_sh_degree == reconstructed.active_sh_degree);
+    // The language fields did train.
+    CHECK(lifted.fields.feature != reconstructed.fields.feature);
+    CHECK(lifted.fields.confidence != reconstructed.fields.confidence);
+
+    TrainOptions bad = o;
+    bad.language_stage_from = 1.0;
+    CHECK_THROWS_WITH_AS(Trainer(data, bad), doctest::Contains("language_stage_from"), Error);
+}
