@@ -97,4 +97,26 @@ std::vector<OvsView> read_ovs_views(const std::string& label_dir, const std::vec
     return views;
 }
 
+std::vector<OvsCategory> synth_ovs_categories(const std::vector<synth::EvalLabel>& labels, int width, int height) {
+    std::map<std::string, size_t> index;
+    std::vector<OvsCategory> out;
+    for (const synth::EvalLabel& l : labels) {
+        auto [it, added] = index.emplace(l.category, out.size());
+        if (added) out.push_back({l.category, ImageT<uint8_t>(width, height, 1, 0), {}});
+        OvsCategory& c = out[it->second];
+        for (size_t p = 0; p < l.mask.data.size(); ++p) c.mask.data[p] |= l.mask.data[p];
+        c.boxes.push_back({l.x0, l.y0, l.x1, l.y1});
+    }
+    return out;
+}
+
+std::vector<OvsView> synth_ovs_views(const synth::SynthScene& synth) {
+    std::vector<OvsView> views;
+    for (size_t v = 0; v < synth.eval_views.size(); ++v) {
+        const Camera& cam = synth.eval_views[v].camera;
+        views.push_back({synth.eval_views[v].name, cam, synth_ovs_categories(synth.eval_labels[v], cam.width, cam.height)});
+    }
+    return views;
+}
+
 }  // namespace langsvr::query

@@ -37,30 +37,6 @@ using Clock = std::chrono::steady_clock;
 
 double seconds_since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
 
-/// Per category of one labelled view: the union of its objects' visible pixels and their boxes.
-std::vector<query::OvsCategory> categories_of(const std::vector<synth::EvalLabel>& labels, int width, int height) {
-    std::map<std::string, size_t> index;
-    std::vector<query::OvsCategory> out;
-    for (const synth::EvalLabel& l : labels) {
-        auto [it, added] = index.emplace(l.category, out.size());
-        if (added) out.push_back({l.category, ImageT<uint8_t>(width, height, 1, 0), {}});
-        query::OvsCategory& c = out[it->second];
-        for (size_t p = 0; p < l.mask.data.size(); ++p) c.mask.data[p] |= l.mask.data[p];
-        c.boxes.push_back({l.x0, l.y0, l.x1, l.y1});
-    }
-    return out;
-}
-
-/// The labelled novel views of the procedural room as evaluation input (exact visible masks).
-std::vector<query::OvsView> ovs_views_of(const synth::SynthScene& synth) {
-    std::vector<query::OvsView> views;
-    for (size_t v = 0; v < synth.eval_views.size(); ++v) {
-        const Camera& cam = synth.eval_views[v].camera;
-        views.push_back({synth.eval_views[v].name, cam, categories_of(synth.eval_labels[v], cam.width, cam.height)});
-    }
-    return views;
-}
-
 }  // namespace
 
 int cmd_demo(int argc, char** argv) {
@@ -155,7 +131,7 @@ int cmd_demo(int argc, char** argv) {
         };
         write_png((out / (stem + "_mask.png")).string(), mask_png(r.mask));
         if (!synth.eval_views.empty())
-            for (const query::OvsCategory& c : categories_of(synth.eval_labels[0], qcam.width, qcam.height))
+            for (const query::OvsCategory& c : query::synth_ovs_categories(synth.eval_labels[0], qcam.width, qcam.height))
                 if (c.category == text) write_png((out / (stem + "_truth.png")).string(), mask_png(c.mask));
         nlohmann::json j = {{"text", text}, {"best_pixel", {r.best_x, r.best_y}}, {"instances", r.instances.size()}};
         std::string where = "no voxel above the threshold";
@@ -181,7 +157,7 @@ int cmd_demo(int argc, char** argv) {
         queries.push_back(j);
     }
 
-    const query::OvsReport ovs = query::evaluate_ovs(scene, *encoder, ovs_views_of(synth));
+    const query::OvsReport ovs = query::evaluate_ovs(scene, *encoder, query::synth_ovs_views(synth));
     if (args.flag("verbose"))
         for (const query::OvsPair& p : ovs.pairs)
             fmt::print("    {} {:<16} IoU {:5.1f}%  {}  predicted {} px, true {} px\n", p.view, p.category, 100 * p.iou,

@@ -18,6 +18,7 @@
 #include "langsvr/language/text_encoder.h"
 #include "langsvr/query/ovs_labels.h"
 #include "langsvr/scene.h"
+#include "langsvr/synth/procedural_scene.h"
 
 namespace langsvr::query {
 
@@ -61,5 +62,13 @@ OvsReport evaluate_ovs(const Scene& scene, const TextEncoder& encoder, const std
 /// Throws Error(io_error) for a missing or empty folder, Error(format_error) naming the file for a
 /// malformed label, Error(not_found) naming the file and the frame when no camera has its name.
 std::vector<OvsView> read_ovs_views(const std::string& label_dir, const std::vector<SceneCamera>& cameras);
+
+/// The labelled evaluation views of the procedural room (SynthScene::eval_views and eval_labels),
+/// with each category's exact visible pixels and boxes: what `langsvr demo` and the language
+/// benchmark score against.
+std::vector<OvsView> synth_ovs_views(const synth::SynthScene& synth);
+
+/// One labelled view's categories: the union of its objects' visible pixels and their boxes.
+std::vector<OvsCategory> synth_ovs_categories(const std::vector<synth::EvalLabel>& labels, int width, int height);
 
 }  // namespace langsvr::query
