@@ -28,6 +28,7 @@
 #include "langsvr/grid/voxel_scene.h"
 #include "langsvr/render/rasterizer.h"
 #include "langsvr/render/scene_render.h"
+#include "langsvr/train/trainer.h"
 
 #ifndef LANGSVR_GIT_COMMIT
 #define LANGSVR_GIT_COMMIT "unknown"
@@ -205,6 +206,62 @@ inline RenderTiming time_render(const VoxelScene& scene, const std::vector<Camer
     t.ms_min = best;
     t.fps = t.ms_per_frame > 0 ? 1000.0 / t.ms_per_frame : 0;
     return t;
+}
+
+/// One named training configuration of a comparison bench: --set assignments on top of the preset.
+struct RunConfig {
+    std::string name;
+    std::vector<std::string> settings;
+};
+
+/// The configurations a comma-separated --runs list names, in its order; cli::UsageError for an
+/// unknown name.
+inline std::vector<RunConfig> select_runs(const std::string& list, const std::vector<RunConfig>& known) {
+    std::vector<RunConfig> runs;
+    for (size_t pos = 0; pos <= list.size();) {
+        const size_t comma = std::min(list.find(',', pos), list.size());
+        const std::string name = list.substr(pos, comma - pos);
+        auto it = std::find_if(known.begin(), known.end(), [&](const RunConfig& c) { return c.name == name; });
+        if (it == known.end()) throw cli::UsageError(fmt::format("--runs: unknown run '{}'", name));
+        runs.push_back(*it);
+        pos = comma + 1;
+    }
+    return runs;
+}
+
+/// The names of `runs`, comma-separated (the default --runs list).
+inline std::string run_names(const std::vector<RunConfig>& runs) {
+    std::string out;
+    for (const RunConfig& r : runs) out += (out.empty() ? "" : ",") + r.name;
+    return out;
+}
+
+/// Runs `trainer` to the end, printing a progress line every log_every iterations.
+inline void train_with_progress(Trainer& trainer, int log_every) {
+    TrainProgress p;
+    while (trainer.step(&p))
+        if (p.iteration % log_every == 0 || p.iteration == p.total) {
+            fmt::print("  iter {:5d}/{}  loss {:.5f}  psnr {:5.2f}  voxels {:7d}  eta {:5.0f}s\n", p.iteration, p.total, p.loss,
+                       p.psnr, p.voxels, p.eta_seconds);
+            std::fflush(stdout);
+        }
+}
+
+/// A Markdown table with one column per run: `rows` holds (label, one cell per run).
+inline void print_run_table(const std::vector<std::string>& runs,
+                            const std::vector<std::pair<std::string, std::vector<std::string>>>& rows) {
+    std::string header = "| metric |", rule = "|---|";
+    for (const std::string& r : runs) {
+        header += fmt::format(" {} |", r);
+        rule += "---|";
+    }
+    fmt::print("\n{}\n{}\n", header, rule);
+    for (const auto& [label, cells] : rows) {
+        std::string line = fmt::format("| {} |", label);
+        for (const std::string& c : cells) line += fmt::format(" {} |", c);
+        fmt::print("{}\n", line);
+    }
+    std::fflush(stdout);
 }
 
 }  // namespace langsvr::bench

@@ -54,11 +54,6 @@ options:
   --json PATH         result file (default bench_geometry.json), written atomically
 )";
 
-struct RunConfig {
-    std::string name;
-    std::vector<std::string> settings;  // --set assignments on top of the preset
-};
-
 struct RunResult {
     std::string name;
     double psnr = 0, abs_rel = 0, normal_degrees = 0, chamfer = 0, accuracy = 0, completeness = 0, fscore = 0,
@@ -98,13 +93,7 @@ RunResult run_one(const RunConfig& config, const synth::SynthScene& room, const 
     res.name = config.name;
     Trainer trainer(data, o);
     const auto train_start = Clock::now();
-    TrainProgress p;
-    while (trainer.step(&p))
-        if (p.iteration % o.log_every == 0 || p.iteration == iterations) {
-            fmt::print("  iter {:5d}/{}  loss {:.5f}  psnr {:5.2f}  voxels {:7d}  eta {:5.0f}s\n", p.iteration, p.total, p.loss,
-                       p.psnr, p.voxels, p.eta_seconds);
-            std::fflush(stdout);
-        }
+    train_with_progress(trainer, o.log_every);
     res.train_seconds = std::chrono::duration<double>(Clock::now() - train_start).count();
     const VoxelScene& scene = trainer.scene();
     const raster::RenderSettings settings = trainer.render_settings();
@@ -177,20 +166,11 @@ int run(int argc, char** argv) {
     args.get_int("threads", 0, 1);  // validated; applied before parsing
     require_output_folder(json_path);
 
-    const std::map<std::string, RunConfig> known = {
-        {"baseline", {"baseline", {}}},
-        {"distilled", {"distilled", {"lambda_depth_prior=0.01", "lambda_pattern=1"}}},
-        {"distilled+dn",
-         {"distilled+dn", {"lambda_depth_prior=0.01", "lambda_pattern=1", fmt::format("lambda_depth_normal={}", lambda_dn)}}}};
-    std::vector<RunConfig> runs;
-    const std::string list = args.get("runs", "baseline,distilled,distilled+dn");
-    for (size_t pos = 0; pos <= list.size();) {
-        const size_t comma = std::min(list.find(',', pos), list.size());
-        const std::string name = list.substr(pos, comma - pos);
-        if (!known.count(name)) throw cli::UsageError(fmt::format("--runs: unknown run '{}'", name));
-        runs.push_back(known.at(name));
-        pos = comma + 1;
-    }
+    const std::vector<RunConfig> known = {
+        {"baseline", {}},
+        {"distilled", {"lambda_depth_prior=0.01", "lambda_pattern=1"}},
+        {"distilled+dn", {"lambda_depth_prior=0.01", "lambda_pattern=1", fmt::format("lambda_depth_normal={}", lambda_dn)}}};
+    const std::vector<RunConfig> runs = select_runs(args.get("runs", run_names(known)), known);
 
     synth::SynthOptions so;
     so.seed = seed;
@@ -231,21 +211,18 @@ int run(int argc, char** argv) {
                               {"F-score @ 4 cm", &RunResult::fscore, "{:.3f}"},
                               {"train (s)", &RunResult::train_seconds, "{:.0f}"},
                               {"mesh (s)", &RunResult::mesh_seconds, "{:.1f}"}};
-    std::string header = "| metric |", rule = "|---|";
-    for (const RunResult& r : results) {
-        header += fmt::format(" {} |", r.name);
-        rule += "---|";
-    }
-    fmt::print("\n{}\n{}\n", header, rule);
+    std::vector<std::string> names;
+    for (const RunResult& r : results) names.push_back(r.name);
+    std::vector<std::pair<std::string, std::vector<std::string>>> rows_md;
     for (const Metric& m : metrics) {
-        std::string line = fmt::format("| {} |", m.name);
-        for (const RunResult& r : results) line += fmt::format(" {} |", fmt::format(fmt::runtime(m.format), r.*m.value));
-        fmt::print("{}\n", line);
+        std::vector<std::string> cells;
+        for (const RunResult& r : results) cells.push_back(fmt::format(fmt::runtime(m.format), r.*m.value));
+        rows_md.push_back({m.name, cells});
     }
-    std::string line = "| voxels / mesh triangles |";
-    for (const RunResult& r : results) line += fmt::format(" {} / {} |", r.voxels, r.mesh_triangles);
-    fmt::print("{}\n", line);
-    std::fflush(stdout);
+    std::vector<std::string> sizes;
+    for (const RunResult& r : results) sizes.push_back(fmt::format("{} / {}", r.voxels, r.mesh_triangles));
+    rows_md.push_back({"voxels / mesh triangles", sizes});
+    print_run_table(names, rows_md);
 
     nlohmann::json j = provenance(argc, argv, num_threads());
     j["room"] = {{"views", views}, {"size", size}, {"seed", seed}, {"train_views", room.dataset.train.size()},

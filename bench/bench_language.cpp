@@ -46,11 +46,6 @@ options:
   --json PATH      result file (default bench_language.json), written atomically
 )";
 
-struct RunConfig {
-    std::string name;
-    std::vector<std::string> settings;  // --set assignments on top of the preset
-};
-
 struct RunResult {
     std::string name;
     double miou = 0, accuracy = 0, psnr = 0, train_seconds = 0;
@@ -70,13 +65,7 @@ RunResult run_one(const RunConfig& config, const synth::SynthScene& room, int it
                config.settings.empty() ? "" : fmt::format(" with {}", fmt::join(config.settings, " ")));
     std::fflush(stdout);
     Trainer trainer(data, o);
-    TrainProgress p;
-    while (trainer.step(&p))
-        if (p.iteration % o.log_every == 0 || p.iteration == iterations) {
-            fmt::print("  iter {:5d}/{}  loss {:.5f}  psnr {:5.2f}  voxels {:7d}  eta {:5.0f}s\n", p.iteration, p.total, p.loss,
-                       p.psnr, p.voxels, p.eta_seconds);
-            std::fflush(stdout);
-        }
+    train_with_progress(trainer, o.log_every);
     RunResult res;
     res.name = config.name;
     res.train_seconds = trainer.state().elapsed_seconds;
@@ -112,20 +101,11 @@ int run(int argc, char** argv) {
     args.get_int("threads", 0, 1);  // validated; applied before parsing
     require_output_folder(json_path);
 
-    const std::map<std::string, RunConfig> known = {
-        {"full", {"full", {"modulation=true"}}},
-        {"no-confidence", {"no-confidence", {"modulation=true", "lr_confidence=0"}}},
-        {"no-modulation", {"no-modulation", {"modulation=false"}}},
-        {"lifted-after", {"lifted-after", {"modulation=true", "language_stage_from=0.5"}}}};
-    std::vector<RunConfig> runs;
-    const std::string list = args.get("runs", "full,no-confidence,no-modulation,lifted-after");
-    for (size_t pos = 0; pos <= list.size();) {
-        const size_t comma = std::min(list.find(',', pos), list.size());
-        const std::string name = list.substr(pos, comma - pos);
-        if (!known.count(name)) throw cli::UsageError(fmt::format("--runs: unknown run '{}'", name));
-        runs.push_back(known.at(name));
-        pos = comma + 1;
-    }
+    const std::vector<RunConfig> known = {{"full", {"modulation=true"}},
+                                          {"no-confidence", {"modulation=true", "lr_confidence=0"}},
+                                          {"no-modulation", {"modulation=false"}},
+                                          {"lifted-after", {"modulation=true", "language_stage_from=0.5"}}};
+    const std::vector<RunConfig> runs = select_runs(args.get("runs", run_names(known)), known);
 
     fmt::print("building the procedural room: {} views at {}x{}, {} labelled views at {}x{} ...\n", so.num_views, so.width,
                so.height, so.num_eval_views, so.eval_width, so.eval_height);
@@ -134,23 +114,18 @@ int run(int argc, char** argv) {
     std::vector<RunResult> results;
     for (const RunConfig& config : runs) results.push_back(run_one(config, room, iterations, so.seed, args.get_all("set")));
 
-    std::string header = "| metric |", rule = "|---|";
-    for (const RunResult& r : results) {
-        header += fmt::format(" {} |", r.name);
-        rule += "---|";
-    }
-    fmt::print("\n{}\n{}\n", header, rule);
-    auto row = [&](const char* name, auto value) {
-        std::string line = fmt::format("| {} |", name);
-        for (const RunResult& r : results) line += fmt::format(" {} |", value(r));
-        fmt::print("{}\n", line);
+    std::vector<std::string> names;
+    for (const RunResult& r : results) names.push_back(r.name);
+    auto cells = [&](auto value) {
+        std::vector<std::string> out;
+        for (const RunResult& r : results) out.push_back(value(r));
+        return out;
     };
-    row("mIoU", [](const RunResult& r) { return fmt::format("{:.1f}%", 100 * r.miou); });
-    row("localization", [](const RunResult& r) { return fmt::format("{:.1f}%", 100 * r.accuracy); });
-    row("held-out PSNR (dB)", [](const RunResult& r) { return fmt::format("{:.2f}", r.psnr); });
-    row("(view, category) pairs", [](const RunResult& r) { return fmt::format("{}", r.pairs); });
-    row("train (s)", [](const RunResult& r) { return fmt::format("{:.0f}", r.train_seconds); });
-    std::fflush(stdout);
+    print_run_table(names, {{"mIoU", cells([](const RunResult& r) { return fmt::format("{:.1f}%", 100 * r.miou); })},
+                            {"localization", cells([](const RunResult& r) { return fmt::format("{:.1f}%", 100 * r.accuracy); })},
+                            {"held-out PSNR (dB)", cells([](const RunResult& r) { return fmt::format("{:.2f}", r.psnr); })},
+                            {"(view, category) pairs", cells([](const RunResult& r) { return fmt::format("{}", r.pairs); })},
+                            {"train (s)", cells([](const RunResult& r) { return fmt::format("{:.0f}", r.train_seconds); })}});
 
     nlohmann::json j = provenance(argc, argv, num_threads());
     j["room"] = {{"views", so.num_views}, {"size", so.width}, {"eval_size", so.eval_width}, {"seed", so.seed},
