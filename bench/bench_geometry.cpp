@@ -123,6 +123,7 @@ RunResult run_one(const RunConfig& config, const synth::SynthScene& room, const 
     res.mesh_seconds = std::chrono::duration<double>(Clock::now() - mesh_start).count();
     res.mesh_vertices = mesh.mesh.num_vertices();
     res.mesh_triangles = mesh.mesh.num_triangles();
+    res.chamfer = res.accuracy = res.completeness = res.precision = res.recall = res.fscore = std::nan("");  // no mesh
     if (mesh.mesh.num_triangles() > 0) {
         const SurfaceDistance d = surface_distance(sample_mesh_surface(mesh.mesh, truth_points.size(), seed), truth_points, threshold);
         res.chamfer = d.chamfer;
