@@ -98,6 +98,34 @@ double patch_depth_correlation_loss(const T* r, const T* d, const unsigned char*
     return total / tiles;
 }
 
+template <class T>
+double expected_depth_correlation_loss(const T* depth, const T* transmittance, const T* prior, int width, int height, int patch,
+                                       double min_opacity, T* dL_ddepth, T* dL_dtransmittance, double weight) {
+    const size_t pixels = size_t(width) * size_t(height);
+    std::vector<T> expected(pixels, T(0)), dL_dexpected(pixels, T(0));
+    std::vector<unsigned char> valid(pixels, 0);
+    for (size_t p = 0; p < pixels; ++p) {
+        const double opacity = 1.0 - double(transmittance[p]);
+        valid[p] = prior[p] > 0 && opacity >= min_opacity && opacity > 0;
+        if (valid[p]) expected[p] = T(double(depth[p]) / opacity);
+    }
+    const double loss = patch > 0 ? patch_depth_correlation_loss(expected.data(), prior, valid.data(), width, height, patch,
+                                                                 dL_dexpected.data(), weight)
+                                  : depth_correlation_loss(expected.data(), prior, valid.data(), pixels, dL_dexpected.data(), weight);
+    for (size_t p = 0; p < pixels; ++p) {
+        if (!valid[p]) continue;
+        const double opacity = 1.0 - double(transmittance[p]), g = double(dL_dexpected[p]);
+        if (dL_ddepth) dL_ddepth[p] += T(g / opacity);
+        if (dL_dtransmittance) dL_dtransmittance[p] += T(g * double(depth[p]) / (opacity * opacity));
+    }
+    return loss;
+}
+
+template double expected_depth_correlation_loss<float>(const float*, const float*, const float*, int, int, int, double, float*, float*,
+                                                       double);
+template double expected_depth_correlation_loss<double>(const double*, const double*, const double*, int, int, int, double, double*,
+                                                        double*, double);
+
 namespace {
 
 constexpr double kCosEps = 1e-12;

@@ -27,6 +27,10 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 
+/// Pixels more transparent than this take no part in L_d: their expected depth D / (1 - T) is
+/// a ratio of two small numbers.
+constexpr double kDepthPriorMinOpacity = 0.1;
+
 std::vector<float> to_float_rgb(const Image8& image) {
     std::vector<float> out(image.data.size());
     for (size_t i = 0; i < out.size(); ++i) out[i] = image.data[i] * (1.0f / 255.0f);
@@ -361,16 +365,14 @@ bool Trainer::step(TrainProgress* progress) {
 
     std::vector<float> dL_ddepth;
     if (use_depth) {
-        // Pixels with a positive prior count; the loss is invariant to the prior's scale and shift.
-        std::vector<unsigned char> valid(fwd.depth.size());
-        for (size_t p = 0; p < valid.size(); ++p) valid[p] = view.depth_prior.data[p] > 0;
+        // L_d on the expected depth D / (1 - T) of pixels with a positive prior and some opacity;
+        // invariant to the prior's scale and shift.
         dL_ddepth.assign(fwd.depth.size(), 0.0f);
+        if (dL_dT.empty()) dL_dT.assign(fwd.transmittance.size(), 0.0f);
         const double l = m_options.lambda_depth_prior;
-        total += l * (m_options.depth_patch > 0
-                          ? loss::patch_depth_correlation_loss(fwd.depth.data(), view.depth_prior.data.data(), valid.data(), W, H,
-                                                               m_options.depth_patch, dL_ddepth.data(), l)
-                          : loss::depth_correlation_loss(fwd.depth.data(), view.depth_prior.data.data(), valid.data(), valid.size(),
-                                                         dL_ddepth.data(), l));
+        total += l * loss::expected_depth_correlation_loss(fwd.depth.data(), fwd.transmittance.data(), view.depth_prior.data.data(), W,
+                                                           H, m_options.depth_patch, kDepthPriorMinOpacity, dL_ddepth.data(),
+                                                           dL_dT.data(), l);
     }
 
     std::vector<float> dL_dnormal;

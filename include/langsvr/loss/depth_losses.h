@@ -31,6 +31,16 @@ template <class T>
 double patch_depth_correlation_loss(const T* rendered, const T* prior, const unsigned char* valid, int width, int height,
                                     int patch, T* dL_drendered, double weight = 1.0);
 
+/// L_d as training applies it: on the expected depth along each ray, E = D / (1 - T) (the
+/// composited depth over the opacity), over the pixels whose prior is positive and whose opacity
+/// 1 - T is at least min_opacity; whole image (patch = 0) or patch-wise (patch >= 2). On D itself
+/// the correlation can also be raised by thinning the opacity in a pattern, which leaves holes;
+/// on E it cannot. All maps are [width * height]. ADDS weight * dL/dD into dL_ddepth and
+/// weight * dL/dT into dL_dtransmittance (dE/dD = 1 / (1 - T), dE/dT = D / (1 - T)^2) when non-null.
+template <class T>
+double expected_depth_correlation_loss(const T* depth, const T* transmittance, const T* prior, int width, int height, int patch,
+                                       double min_opacity, T* dL_ddepth, T* dL_dtransmittance, double weight = 1.0);
+
 /// Neighbourhood of the pattern-consistency loss: each pixel with its right, lower-right, lower
 /// and lower-left neighbours, i.e. every pair of 8-connected pixels counted once.
 inline constexpr int kPatternOffsets[4][2] = {{1, 0}, {1, 1}, {0, 1}, {-1, 1}};

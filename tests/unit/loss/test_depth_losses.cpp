@@ -287,3 +287,55 @@ TEST_CASE("depth-normal loss: value equals mean(1 - <N_r, N_d>) over targeted pi
     CHECK(depth_normal_loss(n.data(), none.data(), 2, g.data()) == 0.0);  // no target: no loss, no gradient
     CHECK(g == std::vector<double>(6, 0.0));
 }
+
+TEST_CASE("expected-depth correlation: L_d of D / (1 - T) over opaque pixels, gradients to D and T match finite differences") {
+    std::mt19937_64 rng(31);
+    std::uniform_real_distribution<double> u(0.0, 1.0);
+    for (int patch : {0, 4}) {
+        CAPTURE(patch);
+        const int W = 9, H = 7;
+        const size_t n = size_t(W) * H;
+        std::vector<double> depth(n), trans(n), prior(n);
+        for (size_t i = 0; i < n; ++i) {
+            trans[i] = 0.8 * u(rng);                           // opacity 0.2 .. 1
+            if (i % 11 == 0) trans[i] = 0.95;                  // too transparent: left out
+            depth[i] = (1 - trans[i]) * (1 + 3 * u(rng));      // expected depth 1 .. 4
+            prior[i] = i % 13 == 0 ? 0.0 : 0.5 + 2 * u(rng);   // some pixels without a prior
+        }
+        // Reference: the plain L_d of the expected-depth map with the documented validity.
+        std::vector<double> expected(n);
+        std::vector<unsigned char> valid(n);
+        for (size_t i = 0; i < n; ++i) {
+            valid[i] = prior[i] > 0 && 1 - trans[i] >= 0.1;
+            expected[i] = valid[i] ? depth[i] / (1 - trans[i]) : 0;
+        }
+        const double reference = patch ? patch_depth_correlation_loss(expected.data(), prior.data(), valid.data(), W, H, patch,
+                                                                      (double*)nullptr)
+                                       : depth_correlation_loss(expected.data(), prior.data(), valid.data(), n, (double*)nullptr);
+        std::vector<double> gd(n, 0.0), gt(n, 0.0);
+        const double weight = 0.7;
+        const double value =
+            expected_depth_correlation_loss(depth.data(), trans.data(), prior.data(), W, H, patch, 0.1, gd.data(), gt.data(), weight);
+        CHECK(value == doctest::Approx(reference).epsilon(1e-12));
+        CHECK(value > 0);
+        auto loss = [&] {
+            return expected_depth_correlation_loss(depth.data(), trans.data(), prior.data(), W, H, patch, 0.1, (double*)nullptr,
+                                                   (double*)nullptr, weight);
+        };
+        for (size_t i = 0; i < n; i += 3) {
+            CAPTURE(i);
+            for (auto* field : {&depth, &trans}) {
+                const double h = 1e-6, saved = (*field)[i];
+                (*field)[i] = saved + h;
+                const double lp = loss();
+                (*field)[i] = saved - h;
+                const double lm = loss();
+                (*field)[i] = saved;
+                const double fd = weight * (lp - lm) / (2 * h);
+                const double analytic = field == &depth ? gd[i] : gt[i];
+                CHECK(std::abs(fd - analytic) <= 1e-5 * std::max(1.0, std::abs(fd)));
+            }
+            if (!valid[i]) CHECK((gd[i] == 0 && gt[i] == 0));
+        }
+    }
+}
