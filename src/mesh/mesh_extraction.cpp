@@ -244,6 +244,7 @@ TsdfField fuse_tsdf(const Grid& grid, const std::vector<DepthView>& views, const
     parallel_for(num_points, [&](size_t p, int) {
         const double band = point_band[p];
         if (!(band > 0)) return;
+        field.sdf[p] = float(band);  // unobserved: as far in front as the band reaches
         const Vec3d x = grid.point_position(p);
         // Views are visited in order and summed in double, so the result is the same on any thread.
         double weight_sum = 0, weighted_sdf = 0;
@@ -270,7 +271,9 @@ TsdfField fuse_tsdf(const Grid& grid, const std::vector<DepthView>& views, const
             weighted_sdf += alpha * std::min(sdf, 1.0);
         }
         if (weight_sum > 0) {
-            field.sdf[p] = float(weighted_sdf / weight_sum);
+            // Stored in world units: corners of one voxel may have different bands, and marching
+            // cubes interpolates between them.
+            field.sdf[p] = float(band * weighted_sdf / weight_sum);
             field.weight[p] = float(weight_sum);
         }
     }, 256);

@@ -40,7 +40,10 @@ struct TsdfOptions {
 
 /// Fused truncated signed distance, one entry per grid point (Grid::num_points()).
 struct TsdfField {
-    std::vector<float> sdf;     ///< in units of the band, in [-1, 1]; positive in front of the surface (free space)
+    /// Truncated signed distance in world units, in [-band, band] with the point's band (see
+    /// TsdfOptions); positive in front of the surface (free space). World units, not band units:
+    /// the corners of one voxel can have different bands, and marching cubes interpolates them.
+    std::vector<float> sdf;
     std::vector<float> weight;  ///< sum of the weights (alphas) of the views that observed the point; 0: never observed
 };
 
@@ -56,8 +59,8 @@ struct TsdfField {
 ///     surface), else sdf is clamped to at most 1;
 ///   - the view's weight is the alpha of the pixel that contains (u, v) (1 if alpha is empty; a
 ///     non-finite alpha counts as 0); the view is skipped if that is below min_alpha or not > 0.
-/// Result per point: sdf = weighted mean of the kept views' sdf, weight = sum of their weights;
-/// sdf = 1 and weight = 0 where no view was kept. The result does not depend on the thread count.
+/// Result per point: sdf = band x the weighted mean of the kept views' (clamped) sdf, weight = the
+/// sum of their weights; sdf = band and weight = 0 where no view was kept. The result does not depend on the thread count.
 ///
 /// Throws Error(invalid_argument) naming the view index if a camera is invalid, a depth map is
 /// not 1 channel or its size differs from camera.width x camera.height (resize the camera with

@@ -505,13 +505,13 @@ TEST_CASE("TSDF fusion of analytic sphere renders recovers the sphere") {
         for (size_t p = 0; p < grid.num_points(); ++p) {
             const double dist = norm(grid.point_position(p) - centre) - radius;
             CAPTURE(dist / band);
-            CHECK(field.sdf[p] >= -1.f);
-            CHECK(field.sdf[p] <= 1.f);
+            CHECK(field.sdf[p] >= -float(band));  // world units, within the point's band
+            CHECK(field.sdf[p] <= float(band));
             if (field.weight[p] == 0) {
                 // Never observed: deep inside, or free space that every view sees against the
                 // background (no depth there).
                 unseen += 1;
-                CHECK(field.sdf[p] == 1.f);
+                CHECK(field.sdf[p] == float(band));
             }
             // The cameras surround the sphere, so every point near its surface is observed.
             if (std::abs(dist) < 0.5 * band) CHECK(field.weight[p] > 0);
@@ -598,9 +598,16 @@ TEST_CASE("TSDF fusion: the adaptive band meshes coarse voxels that a fine fixed
         return std::make_pair(straddling, meshed);
     };
     const TsdfField adaptive = fuse_tsdf(grid, {wall});
-    const auto [straddling, meshed] = straddling_coarse_voxels(marching_cubes(grid, adaptive.sdf, 0.f, &adaptive.weight));
+    const MarchingCubesResult mesh = marching_cubes(grid, adaptive.sdf, 0.f, &adaptive.weight);
+    const auto [straddling, meshed] = straddling_coarse_voxels(mesh);
     REQUIRE(straddling > 4);
     CHECK(meshed == straddling);
+    // Every vertex is on the wall, also in fine voxels whose corners have coarse neighbours' bands
+    // (the distance is linear within the band, and the fused values are in world units).
+    double worst = 0;
+    for (const Vec3f& v : mesh.mesh.positions) worst = std::max(worst, std::abs(double(v.z) - 2.0));
+    CHECK(mesh.mesh.num_vertices() > 50);
+    CHECK(worst < 1e-4);
     TsdfOptions fine;
     fine.band = grid.level_size(5);  // a quarter of a coarse voxel: its corners clamp or drop
     const TsdfField fixed = fuse_tsdf(grid, {wall}, fine);
@@ -638,15 +645,15 @@ TEST_CASE("TSDF fusion: truncation, occlusion, alpha threshold, border crop and 
             CAPTURE(x.z);
             if (u < 32) {
                 CHECK(field.weight[p] == 0.f);  // alpha 0.3 < 0.5
-                CHECK(field.sdf[p] == 1.f);
+                CHECK(field.sdf[p] == float(band));
                 low_alpha += 1;
             } else if (sdf < -1) {
                 CHECK(field.weight[p] == 0.f);  // hidden behind the wall
-                CHECK(field.sdf[p] == 1.f);
+                CHECK(field.sdf[p] == float(band));
                 occluded += 1;
             } else {
                 CHECK(field.weight[p] == doctest::Approx(0.8));
-                CHECK(field.sdf[p] == doctest::Approx(std::min(sdf, 1.0)).epsilon(1e-5));
+                CHECK(field.sdf[p] == doctest::Approx(band * std::min(sdf, 1.0)).epsilon(1e-5));
                 kept += 1;
                 clamped += sdf > 1;
             }
@@ -680,7 +687,7 @@ TEST_CASE("TSDF fusion: truncation, occlusion, alpha threshold, border crop and 
             if (s2 >= -1) w += 0.6, ws += 0.6 * std::min(s2, 1.0);
             CAPTURE(x.z);
             CHECK(field.weight[p] == doctest::Approx(w));
-            CHECK(field.sdf[p] == doctest::Approx(w > 0 ? ws / w : 1.0).epsilon(1e-5));
+            CHECK(field.sdf[p] == doctest::Approx(band * (w > 0 ? ws / w : 1.0)).epsilon(1e-5));
         }
     }
 
@@ -701,7 +708,7 @@ TEST_CASE("TSDF fusion: truncation, occlusion, alpha threshold, border crop and 
             if (z <= 0) {
                 behind += 1;
                 CHECK(field.weight[p] == 0.f);
-                CHECK(field.sdf[p] == 1.f);
+                CHECK(field.sdf[p] == float(band));
             } else if (u < 16 || u >= 48 || v < 16 || v >= 48) {
                 cropped_out += 1;
                 CHECK(field.weight[p] == 0.f);
@@ -793,7 +800,7 @@ TEST_CASE("TSDF fusion argument errors") {
     // No views: nothing observed.
     const TsdfField none = fuse_tsdf(grid, {});
     CHECK(std::all_of(none.weight.begin(), none.weight.end(), [](float w) { return w == 0.f; }));
-    CHECK(std::all_of(none.sdf.begin(), none.sdf.end(), [](float s) { return s == 1.f; }));
+    CHECK(std::all_of(none.sdf.begin(), none.sdf.end(), [](float s) { return s > 0.f; }));  // a band in front
 }
 
 TEST_CASE("timing: fuse and marching cubes on a dense 128^3 sphere") {
