@@ -56,7 +56,13 @@ LANGSVR_API langsvr_status langsvr_mesh_extract(langsvr_mesh** out, const langsv
     LANGSVR_CHECK_ARG(!o.query || o.query->scene == scene, "the query result belongs to another scene");
     std::vector<Camera> cameras;
     if (o.cameras)
-        for (int32_t i = 0; i < o.num_cameras; ++i) cameras.push_back(capi::to_camera(o.cameras[i]));
+        for (int32_t i = 0; i < o.num_cameras; ++i) {
+            try {
+                cameras.push_back(capi::to_camera(o.cameras[i]));
+            } catch (const Error& e) {
+                throw Error(e.status(), fmt::format("langsvr_mesh_extract: cameras[{}]: {}", i, e.what()));
+            }
+        }
     else
         for (const SceneCamera& c : scene->scene.cameras) cameras.push_back(c.camera);
     LANGSVR_CHECK_ARG(!cameras.empty(), "no cameras given and the scene stores none");

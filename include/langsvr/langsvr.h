@@ -273,7 +273,7 @@ typedef struct langsvr_mesh_options {
     uint32_t struct_size;          /**< sizeof(langsvr_mesh_options) */
     const langsvr_camera* cameras; /**< views to fuse; NULL: the cameras stored in the scene */
     int32_t num_cameras;
-    float band;                    /**< TSDF truncation in world units; 0 (default): 5 finest voxels */
+    float band;                    /**< TSDF truncation in world units; 0 (default): 3 x the largest voxel at each grid point */
     float min_alpha;               /**< pixels less opaque than this are not fused (default 0.5) */
     int32_t all_voxels;            /**< 1: also mesh the background shells of unbounded scenes (default 0) */
     /** If non-NULL (a result for the same scene), every vertex carries the query's relevancy and

@@ -672,7 +672,13 @@ std::vector<MeshPart> read_mesh_gltf(const std::string& path) {
         MeshPart part;
         part.name = node.name;
         const tinygltf::Value& label = node.extras.Get("label");
-        if (label.IsNumber()) part.label = label.GetNumberAsInt();
+        if (label.IsNumber()) {
+            // Read as a double: tinygltf's int conversion is undefined for values out of range.
+            const double value = label.GetNumberAsDouble();
+            if (!(value == std::floor(value) && std::abs(value) <= 2147483647.0))
+                throw Error(Status::format_error, fmt::format("{}: extras label {} is not a 32-bit integer", what, value));
+            part.label = int(value);
+        }
         if (node.mesh >= 0) {
             if (size_t(node.mesh) >= model.meshes.size())
                 throw Error(Status::format_error, fmt::format("{}: mesh {} does not exist", what, node.mesh));

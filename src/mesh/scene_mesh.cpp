@@ -58,6 +58,13 @@ SceneMesh extract_scene_mesh(const VoxelScene& scene, const std::vector<Camera>&
 }
 
 TriangleMesh select_triangles(const TriangleMesh& mesh, const std::vector<uint8_t>& keep) {
+    if (keep.size() != mesh.num_triangles())
+        throw Error(Status::invalid_argument,
+                    fmt::format("select_triangles: {} keep flags for {} triangles", keep.size(), mesh.num_triangles()));
+    for (uint32_t v : mesh.indices)
+        if (v >= mesh.num_vertices())
+            throw Error(Status::invalid_argument,
+                        fmt::format("select_triangles: vertex index {} out of range ({} vertices)", v, mesh.num_vertices()));
     TriangleMesh out;
     std::vector<int64_t> new_index(mesh.num_vertices(), -1);
     auto copy_vertex = [&](uint32_t v) {
@@ -98,10 +105,17 @@ void apply_query(SceneMesh& scene_mesh, const query::SceneQueryResult& result) {
 }
 
 std::vector<MeshPart> query_mesh_parts(const SceneMesh& scene_mesh, const query::SceneQueryResult& result, bool include_rest) {
+    if (scene_mesh.triangle_voxel.size() != scene_mesh.mesh.num_triangles())
+        throw Error(Status::invalid_argument, fmt::format("query mesh: {} triangle voxels for {} triangles",
+                                                          scene_mesh.triangle_voxel.size(), scene_mesh.mesh.num_triangles()));
     SceneMesh labelled_mesh = scene_mesh;
     apply_query(labelled_mesh, result);
     const TriangleMesh& labelled = labelled_mesh.mesh;
     const size_t n = result.voxel_relevancy.size();
+    for (uint32_t v : scene_mesh.triangle_voxel)
+        if (v >= n)
+            throw Error(Status::invalid_argument,
+                        fmt::format("query mesh: a triangle of voxel {} but the query result covers {} voxels", v, n));
     std::vector<MeshPart> parts;
     const size_t triangles = labelled.num_triangles();
     std::vector<uint8_t> in_instance(triangles, 0);
@@ -109,7 +123,7 @@ std::vector<MeshPart> query_mesh_parts(const SceneMesh& scene_mesh, const query:
         std::vector<uint8_t> keep(triangles, 0);
         for (size_t t = 0; t < triangles; ++t) {
             const uint32_t v = scene_mesh.triangle_voxel[t];
-            keep[t] = v < n && result.voxel_instance[v] == int(i);
+            keep[t] = result.voxel_instance[v] == int(i);
             in_instance[t] |= keep[t];
         }
         parts.push_back({fmt::format("instance_{}", i), int(i), select_triangles(labelled, keep)});
@@ -118,6 +132,8 @@ std::vector<MeshPart> query_mesh_parts(const SceneMesh& scene_mesh, const query:
         for (auto& k : in_instance) k = !k;
         parts.push_back({"rest", -1, select_triangles(labelled, in_instance)});
     }
+    // A part is one object: its vertices take its label, also those shared with a neighbour.
+    for (MeshPart& part : parts) std::fill(part.mesh.labels.begin(), part.mesh.labels.end(), part.label);
     return parts;
 }
 

@@ -111,6 +111,11 @@ Trainer::Trainer(const Dataset& dataset, const TrainOptions& options) : m_datase
     init.init_level = options.init_level;
     init.background_levels = options.background_levels >= 0 ? options.background_levels : (dataset.unbounded ? 5 : 0);
     setup_language();
+    if (options.language_stage_from > 0 && !m_language)
+        throw Error(Status::invalid_argument,
+                    fmt::format("{}: language_stage_from {} asks for a language stage, but the dataset has no language features "
+                                "(or feature_dim is 0): the rest of the run would train nothing",
+                                dataset.source, options.language_stage_from));
     init.feature_dim = m_language ? options.feature_dim * int(m_language->levels.size()) : options.feature_dim;
     m_scene = initialize_scene(bounds, m_train_cameras, init);
     m_scene.background = dataset.background;

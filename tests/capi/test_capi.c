@@ -432,7 +432,7 @@ static void test_mesh(const langsvr_scene* scene, const langsvr_query_result* qu
     o.cameras = &cam;
     o.num_cameras = 1;
     CHECK_STATUS(langsvr_mesh_extract(&labelled, scene, &o), LANGSVR_ERROR_INVALID_ARGUMENT);
-    CHECK(strstr(langsvr_last_error(), "focal length") != NULL);
+    CHECK(strstr(langsvr_last_error(), "cameras[0]") != NULL && strstr(langsvr_last_error(), "focal length") != NULL);
     CHECK_STATUS(langsvr_mesh_extract(&labelled, NULL, NULL), LANGSVR_ERROR_INVALID_ARGUMENT);
     CHECK_STATUS(langsvr_mesh_save(NULL, "x.glb"), LANGSVR_ERROR_INVALID_ARGUMENT);
     langsvr_mesh_release(NULL);

@@ -69,7 +69,7 @@ commands:
           voxel; vertex colours from the voxels. With --query, vertices carry the query's
           relevancy and object label, and the mesh is split into one part per matching
           object ("instance_0" is the best) plus "rest" (glTF nodes; PLY keeps the labels).
-          --band is the TSDF truncation in world units (default 5 finest voxels);
+          --band is the TSDF truncation in world units (default: 3 x the largest voxel at each grid point);
           --all-voxels also meshes the background shells of unbounded scenes.
   eval-ovs --scene FILE.lsvr --labels DIR [--cameras FILE] [--clip-model FILE] [--json FILE]
           [--verbose]   (repeat --scene/--labels[/--cameras] for several scenes)

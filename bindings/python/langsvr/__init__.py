@@ -802,7 +802,7 @@ class Scene(_Handle):
 
         Args:
             cameras: views to fuse; None uses the cameras stored in the scene.
-            band: truncation distance in world units (0: 5 of the finest voxels).
+            band: truncation distance in world units (0: 3 x the largest voxel at each grid point).
             min_alpha: pixels less opaque than this are not fused.
             all_voxels: also mesh the background shells of unbounded scenes.
             query: a result of this scene; then every vertex carries its relevancy and instance
@@ -813,6 +813,8 @@ class Scene(_Handle):
         c_cams = None
         if cameras is not None:
             cams = list(cameras)
+            if not cams:
+                raise _invalid("extract_mesh: cameras is empty (pass None for the scene's stored cameras)")
             if not all(isinstance(c, Camera) for c in cams):
                 raise TypeError("cameras must be langsvr.Camera objects")
             c_cams = (_ffi.langsvr_camera * len(cams))(*[c._to_c() for c in cams])
@@ -943,7 +945,11 @@ class Mesh(_Handle):
     def __repr__(self) -> str:
         if self.closed:
             return "<langsvr.Mesh (closed)>"
-        return f"<langsvr.Mesh {len(self.positions)} vertices, {len(self.triangles)} triangles>"
+        v, t = c_uint64(), c_uint64()
+        with _use(self) as h:
+            lib.langsvr_mesh_positions(h, byref(v))
+            lib.langsvr_mesh_triangles(h, byref(t))
+        return f"<langsvr.Mesh {v.value} vertices, {t.value} triangles>"
 
 
 class QueryResult(_Handle):

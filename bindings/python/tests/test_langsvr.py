@@ -525,6 +525,9 @@ class TestMesh(Base):
             scene.extract_mesh(band=-1.0)
         with self.assertRaises(TypeError):
             scene.extract_mesh(cameras=[1, 2])
+        with self.assertRaises(langsvr.InvalidArgumentError):
+            scene.extract_mesh(cameras=[])
+        self.assertIn("vertices", repr(mesh))
 
     def test_query_labels(self) -> None:
         scene = surface_scene()

@@ -21,7 +21,7 @@ struct SceneQueryResult;
 }
 
 struct SceneMeshOptions {
-    TsdfOptions tsdf;             ///< band (0: 5 x the finest voxel), alpha threshold, border crop
+    TsdfOptions tsdf;             ///< band (0: adaptive, 3 x the largest voxel at each point), alpha threshold, border crop
     /// Only voxels inside the scene's main cube (inside_center, inside_extent) are meshed, so the
     /// background shells of unbounded scenes give no far-away sheets. false: every voxel.
     bool inside_only = true;
@@ -52,14 +52,16 @@ SceneMesh extract_scene_mesh(const VoxelScene& scene, const std::vector<Camera>&
 /// Error(invalid_argument) if the result's per-voxel arrays do not cover the mesh's voxels.
 void apply_query(SceneMesh& scene_mesh, const query::SceneQueryResult& result);
 
-/// The mesh labelled by apply_query, split by instance. Returns one part per
+/// The mesh labelled by apply_query, split by instance by each triangle's voxel; a part's vertices
+/// all carry its label (a vertex shared with a neighbouring instance is repeated). Returns one part per
 /// instance, "instance_<i>" (best match first) with label i, holding the triangles whose voxel is
 /// in instance i (vertices renumbered, attributes kept), then, if include_rest, a part "rest"
 /// (label -1) with the remaining triangles. Errors as apply_query.
 std::vector<MeshPart> query_mesh_parts(const SceneMesh& scene_mesh, const query::SceneQueryResult& result, bool include_rest);
 
 /// The sub-mesh of the triangles with keep[t] != 0 (vertices renumbered in order of first use,
-/// every attribute carried over).
+/// every attribute carried over). Error(invalid_argument) if keep does not hold one entry per
+/// triangle or an index is out of range.
 TriangleMesh select_triangles(const TriangleMesh& mesh, const std::vector<uint8_t>& keep);
 
 }  // namespace langsvr

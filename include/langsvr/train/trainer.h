@@ -90,8 +90,9 @@ struct TrainOptions {
     double lambda_distortion = 0.1;   ///< Mip-NeRF 360 distortion (gradient only), from distortion_from
     double distortion_from = 0.5;     ///< fraction of the run
     double lambda_color_concentration = 0.01;  ///< pulls voxel colours towards the pixels they cover
-    /// Weight of the depth-correlation loss 1 - Pearson(rendered depth, prior) on views that carry
-    /// a depth prior (LangSVR's L_d uses 0.01); 0 turns it off.
+    /// Weight of the depth-correlation loss 1 - Pearson(expected depth D / (1 - T), prior) on views
+    /// that carry a depth prior, over pixels with opacity >= 0.1 (loss::expected_depth_correlation_loss;
+    /// LangSVR's L_d uses 0.01); 0 turns it off.
     double lambda_depth_prior = 0;
     /// > 0: the depth correlation is computed per depth_patch x depth_patch tile and averaged
     /// (loss::patch_depth_correlation_loss); 0: over the whole image.

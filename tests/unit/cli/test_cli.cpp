@@ -315,6 +315,13 @@ TEST_CASE("langsvr mesh writes the surface, and with --query one glTF node per m
     const CliResult q = run_cli("mesh --scene '" + scene + "' --query 'red ball' --out '" + ball + "'");
     CHECK(q.code == 0);
     CHECK(q.out.find("rest:") != std::string::npos);
+    // The parts split the surface: their triangles add up to the whole mesh's. (This tiny scene is
+    // too coarse to promise that the ball's voxels carry surface triangles.)
+    long parts_total = 0;
+    const std::regex part_line(R"(" (instance_[0-9]+|rest): ([0-9]+) triangles)");
+    for (auto it = std::sregex_iterator(q.out.begin(), q.out.end(), part_line); it != std::sregex_iterator(); ++it)
+        parts_total += std::stol((*it)[2].str());
+    CHECK(parts_total == std::stol(counts[2].str()));
     const std::string gltf = read_file_text(ball);
     CHECK(gltf.find("\"rest\"") != std::string::npos);
     CHECK(gltf.find("_RELEVANCY") != std::string::npos);

@@ -6,6 +6,8 @@
 #include <set>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "../io/mesh_fixtures.h"
 #include "langsvr/io/mesh_io.h"
 #include "langsvr/mesh/scene_mesh.h"
@@ -155,6 +157,23 @@ TEST_CASE("query_mesh_parts: one part per instance plus the rest, partitioning t
     CHECK(file.vertex.count("label") == 1);
     CHECK(file.faces.size() == triangles);
     CHECK_THROWS_WITH_AS(write_mesh(dir.file("query.obj"), parts), doctest::Contains("query.obj"), Error);
+    // A part is one object: every vertex carries the part's label.
+    for (const MeshPart& part : parts)
+        for (int32_t l : part.mesh.labels) REQUIRE(l == part.label);
+    // A label in a file that no 32-bit integer holds is a format error, not undefined behaviour.
+    const std::string gltf = dir.file("labels.gltf");
+    write_mesh(gltf, {parts[1]});
+    nlohmann::json doc = nlohmann::json::parse(read_file_text(gltf));
+    REQUIRE(doc["nodes"][0]["extras"]["label"] == 1);
+    doc["nodes"][0]["extras"]["label"] = 1e30;
+    const std::string text = doc.dump();
+    write_file_atomically(gltf, text.data(), text.size());
+    CHECK_THROWS_WITH_AS(read_mesh_gltf(gltf), doctest::Contains("not a 32-bit integer"), Error);
+    // Inconsistent inputs are refused.
+    SceneMesh broken = m;
+    broken.triangle_voxel.pop_back();
+    CHECK_THROWS_WITH_AS(query_mesh_parts(broken, q, true), doctest::Contains("triangle voxels"), Error);
+    CHECK_THROWS_WITH_AS(select_triangles(m.mesh, std::vector<uint8_t>(3, 1)), doctest::Contains("keep flags"), Error);
     q.voxel_instance.pop_back();
     CHECK_THROWS_WITH_AS(query_mesh_parts(m, q, true), doctest::Contains("instance labels"), Error);
 }

@@ -142,4 +142,8 @@ TEST_CASE("language training in two stages: RGB only first, then the language fi
     TrainOptions bad = o;
     bad.language_stage_from = 1.0;
     CHECK_THROWS_WITH_AS(Trainer(data, bad), doctest::Contains("language_stage_from"), Error);
+    // On RGB-only data the second stage would train nothing: refused.
+    TrainOptions rgb_only = tiny_train_options(40);
+    rgb_only.language_stage_from = 0.5;
+    CHECK_THROWS_WITH_AS(Trainer(tiny_dataset(), rgb_only), doctest::Contains("no language features"), Error);
 }
