@@ -33,6 +33,7 @@ once per configuration and scores it by the LangSplat protocol on the labelled v
   no-modulation  the same without the feature modulation module (modulation=false)
   lifted-after   two stages: RGB only for the first half, then the language fields alone on the
                  frozen reconstruction (language_stage_from=0.5)
+  lifted-after-no-modulation   the same two stages without the modulation module
 
 options:
   --iterations N   training iterations per run (default 1500, the demo's)
@@ -40,7 +41,7 @@ options:
   --size S         training image size S x S (default 72)
   --eval-size S    labelled view size (default 1024)
   --seed S         room and training seed (default 1)
-  --runs LIST      comma-separated subset of full,no-confidence,no-modulation,lifted-after
+  --runs LIST      comma-separated subset of the runs above (default: all)
   --set NAME=VALUE override one training option in every run (repeatable)
   --threads N      CPU threads (sets LANGSVR_NUM_THREADS)
   --json PATH      result file (default bench_language.json), written atomically
@@ -104,7 +105,8 @@ int run(int argc, char** argv) {
     const std::vector<RunConfig> known = {{"full", {"modulation=true"}},
                                           {"no-confidence", {"modulation=true", "lr_confidence=0"}},
                                           {"no-modulation", {"modulation=false"}},
-                                          {"lifted-after", {"modulation=true", "language_stage_from=0.5"}}};
+                                          {"lifted-after", {"modulation=true", "language_stage_from=0.5"}},
+                                          {"lifted-after-no-modulation", {"modulation=false", "language_stage_from=0.5"}}};
     const std::vector<RunConfig> runs = select_runs(args.get("runs", run_names(known)), known);
 
     fmt::print("building the procedural room: {} views at {}x{}, {} labelled views at {}x{} ...\n", so.num_views, so.width,
