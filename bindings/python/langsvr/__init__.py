@@ -417,8 +417,8 @@ class Context(_Handle):
         num_threads: CPU threads; 0 uses ``LANGSVR_NUM_THREADS`` or all cores. The thread count is
             process-wide and fixed by the first work done; a later different request only logs
             a warning.
-        clip_model_path: CLIP text weights (safetensors) for scenes whose features are CLIP's;
-            reserved: the native CLIP encoder is not built yet, use `text_encoder` meanwhile.
+        clip_model_path: CLIP text weights for scenes whose features are CLIP's: a safetensors
+            file from scripts/convert_clip_weights.py, encoded natively (no Python at query time).
         text_encoder: a callable ``text -> sequence of text_encoder_dim floats`` used for scenes
             whose metadata names no built-in encoder (or CLIP without a model path). It is
             called from the querying thread, with the GIL held. An exception it raises fails
