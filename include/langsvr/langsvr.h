@@ -220,10 +220,9 @@ typedef struct langsvr_query_options {
 LANGSVR_API langsvr_status langsvr_query_options_init(langsvr_query_options* options, uint32_t struct_size);
 
 /** Relevancy of `text_utf8` over the scene: the text is encoded with the scene's text encoder
- *  (the built-in lexicon encoder for procedural scenes, the native CLIP encoder for CLIP scenes
- *  when the context's clip_model_path names a converted model, otherwise the context's
- *  encode_text callback). UNSUPPORTED with a message naming what to configure if no encoder
- *  applies. */
+ *  (the built-in lexicon encoder for procedural scenes; otherwise the context's encode_text
+ *  callback if it has one; otherwise, for CLIP scenes, the native CLIP encoder with the context's
+ *  clip_model_path). UNSUPPORTED with a message naming what to configure if no encoder applies. */
 LANGSVR_API langsvr_status langsvr_query_text(langsvr_query_result** out, const langsvr_scene* scene, const char* text_utf8,
                                               const langsvr_query_options* options);
 /** The same for a caller-supplied embedding of embedding_dim floats (normalized here). The
