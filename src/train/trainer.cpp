@@ -54,6 +54,7 @@ void validate_options(const TrainOptions& o) {
     if (!(o.lambda_depth_normal >= 0) || !std::isfinite(o.lambda_depth_normal)) bad("lambda_depth_normal must be finite and >= 0");
     if (!(o.depth_normal_from >= 0 && o.depth_normal_from <= 1)) bad("depth_normal_from must be in [0, 1]");
     if (!(o.language_stage_from >= 0 && o.language_stage_from < 1)) bad("language_stage_from must be in [0, 1)");
+    if (!(o.lambda_raw_rgb >= 0) || !std::isfinite(o.lambda_raw_rgb)) bad("lambda_raw_rgb must be finite and >= 0");
     if (o.codec != "pca" && o.codec != "autoencoder") bad(fmt::format("codec '{}' must be pca or autoencoder", o.codec));
 }
 
@@ -405,6 +406,10 @@ bool Trainer::step(TrainProgress* progress) {
         m_language->modulation.backward(m_modulation_ws, dL_drgb.data(), dL_dfeature.data(), dL_dm_r.data(), dL_dm_i.data(),
                                         m_modulation_grad);
         dL_drgb = std::move(dL_dm_i);
+        // The rasterized image must still look like the photo on its own.
+        if (m_options.lambda_raw_rgb > 0)
+            total += m_options.lambda_raw_rgb *
+                     loss::mse(fwd.rgb.data(), target.data(), W, H, 3, dL_drgb.data(), m_options.lambda_raw_rgb);
         dL_dfeature = std::move(dL_dm_r);
     }
 

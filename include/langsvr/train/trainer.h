@@ -53,6 +53,10 @@ struct TrainOptions {
     /// Off by default: at these settings it slows the language fit (docs/language.md).
     bool modulation = false;
     double lr_modulation = 0.01;  ///< Adam rate of all its parameter groups
+    /// With modulation: weight of an extra MSE on the rasterized image m_i itself. Without it
+    /// the module's shift can paint the image from the features and nothing holds m_i (and the
+    /// geometry) to the photos (docs/benchmarks.md, language ablation). 0: m_m alone, as in LangSVR.
+    double lambda_raw_rgb = 1.0;
     /// The 512 -> k feature codec fitted to the training rows before the scene
     /// (docs/language.md): "pca" (uncentred PCA) or "autoencoder" (language/autoencoder.h:
     /// six linear layers each way, trained with Adam; seeded by `seed`).

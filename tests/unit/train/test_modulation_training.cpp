@@ -4,6 +4,8 @@
 // and unsupported set-ups are refused.
 #include <doctest/doctest.h>
 
+#include <cmath>
+
 #include <filesystem>
 
 #include "langsvr/io/lsvr_file.h"
@@ -132,4 +134,27 @@ TEST_CASE("geometric distillation in training: L_p and the patch-wise L_d add to
     TrainOptions bad = distilled;
     bad.depth_patch = 1;
     CHECK_THROWS_WITH_AS(Trainer(s.dataset, bad), doctest::Contains("depth_patch"), Error);
+}
+
+TEST_CASE("modulation training: lambda_raw_rgb adds the raw render's MSE and keeps m_i close to the photos") {
+    const Dataset& data = tiny_scene().dataset;
+    TrainOptions with = modulation_options(60), without = with;
+    with.lambda_raw_rgb = 1.0;
+    without.lambda_raw_rgb = 0.0;
+    Trainer a(data, with), b(data, without);
+    TrainProgress pa, pb;
+    REQUIRE(a.step(&pa));
+    REQUIRE(b.step(&pb));
+    // At the start the module is the identity (m_m = m_i), so the extra term equals the image MSE.
+    const double mse = std::pow(10.0, -pb.psnr / 10.0);
+    CHECK(pa.loss - pb.loss == doctest::Approx(mse).epsilon(1e-4));
+    a.run();
+    b.run();
+    const double raw_with = evaluate_views(a.scene(), data.train, a.render_settings()).psnr;
+    const double raw_without = evaluate_views(b.scene(), data.train, b.render_settings()).psnr;
+    MESSAGE("training-view PSNR of the raw render m_i: " << raw_with << " dB with, " << raw_without << " dB without");
+    CHECK(raw_with > raw_without);
+    TrainOptions bad = with;
+    bad.lambda_raw_rgb = -1;
+    CHECK_THROWS_WITH_AS(Trainer(data, bad), doctest::Contains("lambda_raw_rgb"), Error);
 }
