@@ -28,6 +28,8 @@
 #include "langsvr/grid/voxel_scene.h"
 #include "langsvr/render/rasterizer.h"
 #include "langsvr/render/scene_render.h"
+#include "langsvr/train/data_source.h"
+#include "langsvr/train/train_options_io.h"
 #include "langsvr/train/trainer.h"
 
 #ifndef LANGSVR_GIT_COMMIT
@@ -234,6 +236,21 @@ inline std::string run_names(const std::vector<RunConfig>& runs) {
     std::string out;
     for (const RunConfig& r : runs) out += (out.empty() ? "" : ",") + r.name;
     return out;
+}
+
+/// The training options of one run: the dataset's preset, then the bench-wide --set assignments,
+/// then the run's own. Prints the run's header line.
+inline TrainOptions run_options(const RunConfig& config, const Dataset& data, int iterations, uint64_t seed,
+                                const std::vector<std::string>& common_settings) {
+    TrainOptions o = default_train_options(data, iterations);
+    o.seed = seed;
+    o.log_every = std::max(1, iterations / 10);
+    for (const std::string& s : common_settings) set_train_option(o, s);
+    for (const std::string& s : config.settings) set_train_option(o, s);
+    fmt::print("== {}: {} iterations{}\n", config.name, iterations,
+               config.settings.empty() ? "" : fmt::format(" with {}", fmt::join(config.settings, " ")));
+    std::fflush(stdout);
+    return o;
 }
 
 /// Runs `trainer` to the end, printing a progress line every log_every iterations.

@@ -80,14 +80,7 @@ Image8 to_png_image(const std::vector<float>& rgb, int width, int height) {
 RunResult run_one(const RunConfig& config, const synth::SynthScene& room, const std::vector<Vec3f>& truth_points, double threshold, int iterations, uint64_t seed,
                   const std::vector<std::string>& common_settings, const fs::path& out_dir) {
     const Dataset& data = room.dataset;
-    TrainOptions o = default_train_options(data, iterations);
-    o.seed = seed;
-    o.log_every = std::max(1, iterations / 10);
-    for (const std::string& s : common_settings) set_train_option(o, s);
-    for (const std::string& s : config.settings) set_train_option(o, s);
-    fmt::print("== {}: {} iterations{}\n", config.name, iterations,
-               config.settings.empty() ? "" : fmt::format(" with {}", fmt::join(config.settings, " ")));
-    std::fflush(stdout);
+    const TrainOptions o = run_options(config, data, iterations, seed, common_settings);
 
     RunResult res;
     res.name = config.name;

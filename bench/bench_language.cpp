@@ -57,14 +57,7 @@ struct RunResult {
 RunResult run_one(const RunConfig& config, const synth::SynthScene& room, int iterations, uint64_t seed,
                   const std::vector<std::string>& common_settings) {
     const Dataset& data = room.dataset;
-    TrainOptions o = default_train_options(data, iterations);
-    o.seed = seed;
-    o.log_every = std::max(1, iterations / 10);
-    for (const std::string& s : common_settings) set_train_option(o, s);
-    for (const std::string& s : config.settings) set_train_option(o, s);
-    fmt::print("== {}: {} iterations{}\n", config.name, iterations,
-               config.settings.empty() ? "" : fmt::format(" with {}", fmt::join(config.settings, " ")));
-    std::fflush(stdout);
+    const TrainOptions o = run_options(config, data, iterations, seed, common_settings);
     Trainer trainer(data, o);
     train_with_progress(trainer, o.log_every);
     RunResult res;
