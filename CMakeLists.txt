@@ -16,6 +16,23 @@ option(LANGSVR_BUILD_EXAMPLES "Build the examples" ON)
 # LANGSVR_WITH_CUDA (ON where nvcc is found) is defined in cmake/LangsvrCuda.cmake, included below
 # after langsvr_core; the CPU build never needs CUDA.
 
+# Instrumented builds for the test suite (docs/testing.md): "address,undefined" (with clang, also
+# the fuzz targets' coverage) or "thread". Everything, the core included, is compiled with it.
+set(LANGSVR_SANITIZE "" CACHE STRING "Sanitizers to build everything with: address,undefined or thread (empty: none)")
+option(LANGSVR_FUZZ "Build the libFuzzer targets of tests/fuzz (clang only; docs/fuzzing.md)" OFF)
+if(LANGSVR_SANITIZE)
+  add_compile_options(-fsanitize=${LANGSVR_SANITIZE} -fno-sanitize-recover=all -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=${LANGSVR_SANITIZE})
+endif()
+if(LANGSVR_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "langsvr: LANGSVR_FUZZ needs clang (libFuzzer): configure with -DCMAKE_CXX_COMPILER=clang++ "
+                        "(Debian packages clang and libclang-rt-14-dev; scripts/setup.sh installs them)")
+  endif()
+  # Coverage for libFuzzer in everything the fuzz targets reach; only they link the fuzzer itself.
+  add_compile_options(-fsanitize=fuzzer-no-link)
+endif()
+
 list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake")
 include(LangsvrDependencies)
 include(LangsvrWarnings)
@@ -59,7 +76,11 @@ target_link_libraries(langsvr PRIVATE langsvr_core)
 target_include_directories(langsvr PRIVATE $<TARGET_PROPERTY:fmt::fmt,INTERFACE_INCLUDE_DIRECTORIES>)
 target_compile_definitions(langsvr PRIVATE $<TARGET_PROPERTY:fmt::fmt,INTERFACE_COMPILE_DEFINITIONS>)
 target_compile_definitions(langsvr PRIVATE LANGSVR_BUILDING_LIBRARY)
-target_link_options(langsvr PRIVATE "LINKER:--version-script=${CMAKE_CURRENT_SOURCE_DIR}/capi/langsvr.map" "LINKER:--no-undefined")
+target_link_options(langsvr PRIVATE "LINKER:--version-script=${CMAKE_CURRENT_SOURCE_DIR}/capi/langsvr.map")
+if(NOT LANGSVR_SANITIZE)
+  # A sanitized shared library leaves the sanitizer runtime to the executable that loads it.
+  target_link_options(langsvr PRIVATE "LINKER:--no-undefined")
+endif()
 set_target_properties(langsvr PROPERTIES
   VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR}.${PROJECT_VERSION_MINOR}
   C_VISIBILITY_PRESET hidden CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON

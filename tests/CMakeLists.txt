@@ -47,7 +47,6 @@ endif()
 # The C ABI from C (tests/capi) and the installed package from outside (tests/package).
 add_subdirectory(capi)
 add_subdirectory(package)
-add_subdirectory(sanitize)
 
 # The Python binding's tests, over the shared library just built. They need Debian's python3 and
 # python3-numpy (scripts/setup.sh installs them); without NumPy every case is skipped.

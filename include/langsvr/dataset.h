@@ -72,6 +72,11 @@ struct DatasetOptions {
     /// dataset folder's `depth_priors/` and `geometry_features/` when they exist.
     std::string depth_priors = "auto";
     std::string geometry_features = "auto";
+    /// Memory the loaded views may take, in bytes. Images are decoded one per thread and
+    /// reduced to the training size (downscale, max_width) at once, so only the reduced views
+    /// stay; a load whose views would exceed the budget fails early with Error(out_of_memory)
+    /// (io/loading.h LoadBudget). 0: 80% of the memory available when loading starts.
+    uint64_t memory_budget_bytes = 0;
 };
 
 /// Loads a dataset, detecting its kind: a folder or file with transforms*.json (NeRF /

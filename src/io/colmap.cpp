@@ -476,6 +476,7 @@ Dataset load_colmap_dataset(const std::string& root, const DatasetOptions& optio
     const float background = options.white_background ? 1.0f : 0.0f;
     std::vector<View> views(jobs.size());
     std::vector<char> alpha(jobs.size(), 0);
+    const LoadBudget budget{root, dataset_memory_budget(options), 0, "images"};
     parallel_load(jobs.size(), [&](size_t i) {
         const Job& job = jobs[i];
         Image8 image;
@@ -497,7 +498,8 @@ Dataset load_colmap_dataset(const std::string& root, const DatasetOptions& optio
         bool a = false;
         views[i] = make_view(job.name, std::move(image), cam, job.distortion, options, background, a);
         alpha[i] = a;
-    }, progress);
+        return view_bytes(views[i]);
+    }, progress, &budget);
 
     Dataset ds;
     ds.source = root;

@@ -49,9 +49,12 @@ Dataset load_dataset(const std::string& path, const DatasetOptions& options, con
     const std::string features = dataset_subfolder(path, options.language_features, kLanguageFeaturesFolder, "language feature");
     const std::string depth = dataset_subfolder(path, options.depth_priors, kDepthPriorsFolder, "depth prior");
     const std::string geometry = dataset_subfolder(path, options.geometry_features, kGeometryFeaturesFolder, "geometry feature");
+    // One budget for every pass, taken before any is loaded (the later passes count what the
+    // earlier ones hold).
+    const uint64_t budget = dataset_memory_budget(options);
     Dataset ds = load_views(path, options, progress);
-    if (!features.empty()) attach_langsplat_features(ds, features, progress);
-    if (!depth.empty() || !geometry.empty()) attach_view_priors(ds, depth, geometry);
+    if (!features.empty()) attach_langsplat_features(ds, features, progress, budget);
+    if (!depth.empty() || !geometry.empty()) attach_view_priors(ds, depth, geometry, budget);
     return ds;
 }
 

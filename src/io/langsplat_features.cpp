@@ -144,7 +144,7 @@ void write_language_encoder_id(const std::string& dir, const TextEncoderId& id) 
     write_file_atomically((fs::path(dir) / "text_encoder.json").string(), text.data(), text.size());
 }
 
-void attach_langsplat_features(Dataset& dataset, const std::string& dir, const LoadProgress& progress) {
+void attach_langsplat_features(Dataset& dataset, const std::string& dir, const LoadProgress& progress, uint64_t memory_budget_bytes) {
     std::vector<View*> views;
     std::vector<char> required;
     for (View& v : dataset.train) views.push_back(&v), required.push_back(1);
@@ -160,10 +160,14 @@ void attach_langsplat_features(Dataset& dataset, const std::string& dir, const L
                 throw Error(Status::io_error, fmt::format("{}: missing: every training view needs its LangSplat feature pair in {} "
                                                           "(view '{}')", p.string(), dir, views[i]->name));
     }
+    const LoadBudget budget{dir, memory_budget_bytes, dataset_bytes(dataset), "views' language features"};
     parallel_load(views.size(), [&](size_t i) {
         View& v = *views[i];
         v.language = read_langsplat_features(dir, v.name, v.camera.width, v.camera.height);
-    }, progress);
+        uint64_t bytes = v.language->rows.size() * sizeof(float);
+        for (const auto& level : v.language->levels) bytes += level.data.size() * sizeof(int32_t);
+        return bytes;
+    }, progress, &budget);
     int dim = 0;
     for (const View* v : views) {
         if (dim == 0) dim = v->language->dim;

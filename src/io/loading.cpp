@@ -13,6 +13,7 @@
 
 #include "langsvr/common.h"
 #include "langsvr/util/parallel.h"
+#include "langsvr/util/system_info.h"
 
 namespace langsvr {
 
@@ -168,15 +169,52 @@ std::string dataset_subfolder(const std::string& dataset_path, const std::string
     return std::filesystem::is_directory(candidate, ec) ? candidate.string() : std::string();
 }
 
-void parallel_load(size_t n, const std::function<void(size_t)>& load, const LoadProgress& progress) {
+uint64_t view_bytes(const View& v) {
+    uint64_t b = v.image.data.size() + v.depth_prior.data.size() * sizeof(float) + v.geometry_features.data.size() * sizeof(float);
+    if (v.language) {
+        b += v.language->rows.size() * sizeof(float);
+        for (const auto& level : v.language->levels) b += level.data.size() * sizeof(int32_t);
+    }
+    return b;
+}
+
+uint64_t dataset_bytes(const Dataset& d) {
+    uint64_t b = 0;
+    for (const auto* views : {&d.train, &d.test})
+        for (const View& v : *views) b += view_bytes(v);
+    return b;
+}
+
+uint64_t dataset_memory_budget(const DatasetOptions& options) {
+    if (options.memory_budget_bytes > 0) return options.memory_budget_bytes;
+    return uint64_t(double(memory_info().available_bytes) * 0.8);
+}
+
+void parallel_load(size_t n, const std::function<uint64_t(size_t)>& load, const LoadProgress& progress, const LoadBudget* budget) {
     std::vector<std::exception_ptr> errors(n);
     std::atomic<bool> failed{false};
     std::mutex progress_mutex;
-    size_t done = 0;
+    size_t done = 0, charged = 0;
+    uint64_t pass_bytes = 0;
     parallel_for(n, [&](size_t i, int) {
         if (failed.load(std::memory_order_relaxed)) return;
         try {
-            load(i);
+            const uint64_t bytes = load(i);
+            std::lock_guard<std::mutex> lock(progress_mutex);
+            pass_bytes += bytes;
+            ++charged;
+            // The whole pass at the average size so far: fails after the first item when the
+            // items are uniformly too big, instead of after filling memory.
+            const uint64_t projected = budget ? budget->held + uint64_t(double(pass_bytes) / double(charged) * double(n)) : 0;
+            if (budget && budget->limit > 0 && projected > budget->limit)
+                throw Error(Status::out_of_memory,
+                            fmt::format("{}: the dataset would take about {} in memory ({} {} at about {} each{}), more than the "
+                                        "budget of {}: load smaller images (--downscale N, --max-width W), or raise "
+                                        "memory_budget_bytes",
+                                        budget->source, format_bytes(projected), n, budget->what,
+                                        format_bytes(pass_bytes / charged),
+                                        budget->held ? fmt::format(", on top of {} already loaded", format_bytes(budget->held)) : "",
+                                        format_bytes(budget->limit)));
         } catch (...) {
             errors[i] = std::current_exception();
             failed = true;

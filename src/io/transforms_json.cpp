@@ -260,11 +260,13 @@ Dataset load_transforms_dataset(const std::string& path, const DatasetOptions& o
     const float background = options.white_background ? 1.0f : 0.0f;
     std::vector<View> views(all.size());
     std::vector<char> alpha(all.size(), 0);
+    const LoadBudget budget{path, dataset_memory_budget(options), 0, "images"};
     parallel_load(all.size(), [&](size_t i) {
         bool a = false;
         views[i] = load_frame(*all[i], options, background, a);
         alpha[i] = a;
-    }, progress);
+        return view_bytes(views[i]);
+    }, progress, &budget);
 
     Dataset ds;
     ds.source = path;

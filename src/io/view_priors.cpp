@@ -144,11 +144,13 @@ ImageF read_geometry_features(const std::string& path, int width, int height) {
     return resample_bilinear(f, width, height);
 }
 
-void attach_view_priors(Dataset& dataset, const std::string& depth_dir, const std::string& feature_dir) {
+void attach_view_priors(Dataset& dataset, const std::string& depth_dir, const std::string& feature_dir, uint64_t memory_budget_bytes) {
     std::vector<View*> views;
     for (View& v : dataset.train) views.push_back(&v);
     for (View& v : dataset.test) views.push_back(&v);
-    parallel_load(views.size(), [&](size_t i) {
+    const uint64_t before = dataset_bytes(dataset);
+    const LoadBudget budget{dataset.source, memory_budget_bytes, before, "views' depth priors and geometry features"};
+    parallel_load(views.size(), [&](size_t i) -> uint64_t {
         View& v = *views[i];
         if (!depth_dir.empty()) {
             const std::string p = find_stem_file(depth_dir, v.name, {".npy", ".exr", ".png"});
@@ -158,7 +160,8 @@ void attach_view_priors(Dataset& dataset, const std::string& depth_dir, const st
             const std::string p = find_stem_file(feature_dir, v.name, {".npy", ".exr"});
             if (!p.empty()) v.geometry_features = read_geometry_features(p, v.camera.width, v.camera.height);
         }
-    }, {});
+        return (v.depth_prior.data.size() + v.geometry_features.data.size()) * sizeof(float);
+    }, {}, &budget);
 }
 
 }  // namespace langsvr

@@ -75,6 +75,7 @@ const std::vector<Field>& fields() {
         LANGSVR_FIELD("subdivide_min_pixels", o.subdivide_min_pixels),
         LANGSVR_FIELD("subdivide_all_first", o.subdivide_all_first),
         LANGSVR_FIELD("max_voxels", o.max_voxels),
+        LANGSVR_FIELD("memory_budget_bytes", o.memory_budget_bytes),
         LANGSVR_FIELD("sh_degree_start", o.sh_degree_start),
         LANGSVR_FIELD("sh_degree_max", o.sh_degree_max),
         LANGSVR_FIELD("render.samples_per_voxel", o.render.samples_per_voxel),

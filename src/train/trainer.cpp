@@ -19,6 +19,7 @@
 #include "langsvr/query/scene_query.h"
 #include "langsvr/train/train_options_io.h"
 #include "langsvr/util/parallel.h"
+#include "langsvr/util/system_info.h"
 #include "langsvr/langsvr_version.h"
 
 namespace langsvr {
@@ -96,6 +97,23 @@ std::vector<int> parse_language_levels(const std::string& text) {
 
 }  // namespace
 
+TrainingMemoryEstimate training_memory_estimate(int feature_channels, int threads, size_t largest_view_pixels) {
+    const uint64_t F = uint64_t(std::max(feature_channels, 0)), T = uint64_t(std::max(threads, 1));
+    // Per voxel: 48 SH + F feature + 1 confidence floats, each with its value, trainer gradient and
+    // two Adam moments (16 B), plus the copy subdivide_voxels builds before the old one is freed.
+    const uint64_t params = (48 + F + 1) * 4;
+    const uint64_t grid = 8 + 1 + 8 * 4;          // Morton path, level, corner indices
+    const uint64_t corners = 3 * (16 + 24);       // ~3 grid points per voxel: density, grad, Adam + lookup entry
+    const uint64_t backward = T * ((8 + 3 + 3 + F + 1) * 4 + 8);  // per-thread accumulators (rasterizer_cpu.cpp)
+    const uint64_t other = 8 + 4 * 4;             // subdivision priority, per-voxel colour and max weight
+    TrainingMemoryEstimate e;
+    e.per_voxel = grid + corners + 4 * params + (params + grid) + backward + other;
+    // Per pixel of the largest view: the kept hits (~64 per pixel at 24 B) and ~4 copies of every
+    // rendered channel (outputs, gradients, targets, modulation workspace).
+    e.fixed = uint64_t(largest_view_pixels) * (64 * 24 + 4 * (12 + 2 * F) * 4);
+    return e;
+}
+
 Trainer::Trainer(const Dataset& dataset, const TrainOptions& options) : m_dataset(dataset), m_options(options) {
     validate_options(options);
     if (dataset.train.empty()) throw Error(Status::invalid_argument, fmt::format("{}: dataset has no training views", dataset.source));
@@ -119,10 +137,37 @@ Trainer::Trainer(const Dataset& dataset, const TrainOptions& options) : m_datase
                                 dataset.source, options.language_stage_from));
     init.feature_dim = m_language ? options.feature_dim * int(m_language->levels.size()) : options.feature_dim;
     m_scene = initialize_scene(bounds, m_train_cameras, init);
+    check_memory_budget(init.feature_dim);
     m_scene.background = dataset.background;
     m_scene.active_sh_degree = options.sh_degree_start;
     m_state.rng_state = options.seed * 0x9E3779B97F4A7C15ull + 1;
     m_state.priority.assign(m_scene.num_voxels(), 0.0);
+}
+
+void Trainer::check_memory_budget(int feature_channels) const {
+    uint64_t budget = m_options.memory_budget_bytes;
+    if (budget == 0) budget = uint64_t(double(memory_info().available_bytes) * 0.9);
+    if (budget == 0) return;  // available memory unknown
+    size_t largest = 0;
+    for (const Camera& c : m_train_cameras) largest = std::max(largest, size_t(c.width) * size_t(c.height));
+    const TrainingMemoryEstimate e = training_memory_estimate(feature_channels, num_threads(), largest);
+    const size_t voxels = std::max(m_options.max_voxels, m_scene.num_voxels());
+    if (e.bytes(voxels) <= budget) return;
+    const size_t fits = budget > e.fixed ? size_t((budget - e.fixed) / e.per_voxel) : 0;
+    const std::string where = m_options.memory_budget_bytes ? "memory_budget_bytes" : "90% of the memory available now";
+    if (fits < m_scene.num_voxels())
+        throw Error(Status::out_of_memory,
+                    fmt::format("{}: training needs about {} already for the initial {} voxels ({} per voxel with {} threads and {} "
+                                "feature channels), more than the budget of {} ({}): lower init_level, train on smaller images "
+                                "(--downscale, --max-width) or with fewer threads",
+                                m_dataset.source, format_bytes(e.bytes(m_scene.num_voxels())), m_scene.num_voxels(),
+                                format_bytes(e.per_voxel), num_threads(), feature_channels, format_bytes(budget), where));
+    throw Error(Status::out_of_memory,
+                fmt::format("{}: training could grow to max_voxels = {}, which needs about {} ({} per voxel with {} threads and {} "
+                            "feature channels), more than the budget of {} ({}): set max_voxels to at most {}, use fewer threads, "
+                            "or raise memory_budget_bytes",
+                            m_dataset.source, m_options.max_voxels, format_bytes(e.bytes(voxels)), format_bytes(e.per_voxel),
+                            num_threads(), feature_channels, format_bytes(budget), where, fits));
 }
 
 void Trainer::setup_language() {

@@ -10,5 +10,7 @@ int cmd_demo(int argc, char** argv);
 int cmd_synth(int argc, char** argv);
 /// `langsvr eval-ovs`: the LERF-OVS protocol over trained scenes and label folders.
 int cmd_eval_ovs(int argc, char** argv);
+/// `langsvr doctor`: the build, CPU, memory and GPU, with a fix for each problem.
+int cmd_doctor(int argc, char** argv);
 
 }  // namespace langsvr::cli

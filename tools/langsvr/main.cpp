@@ -85,6 +85,10 @@ commands:
           train and eval-ovs run on it as on a real capture.
   info    --scene FILE
           Voxel count, levels, bounds and fields of a scene.
+  doctor  [--require-gpu]
+          What this build and machine offer: compiler, backends, CPU and SIMD, threads,
+          memory, NVIDIA driver and GPU; each problem with the fix. --require-gpu exits 1
+          when no GPU is usable.
 
 data SPEC: "synth" or "synth:SEED" (the built-in procedural room), a NeRF/instant-ngp
            transforms*.json file or folder, or a COLMAP model folder.
@@ -399,6 +403,7 @@ int main(int argc, char** argv) {
         if (cmd == "query") return cmd_query(argc, argv);
         if (cmd == "synth") return cli::cmd_synth(argc, argv);
         if (cmd == "eval-ovs") return cli::cmd_eval_ovs(argc, argv);
+        if (cmd == "doctor") return cli::cmd_doctor(argc, argv);
         fmt::print(stderr, "langsvr: unknown command '{}'\n\n{}", cmd, kUsage);
         return 2;
     } catch (const cli::UsageError& e) {

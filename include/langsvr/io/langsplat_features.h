@@ -47,7 +47,9 @@ void write_language_encoder_id(const std::string& dir, const TextEncoderId& id);
 
 /// Attaches the features in `dir` to the dataset's views: every training view must have its pair
 /// (else Error(io_error) naming the missing file); held-out views get theirs when present. Sets
-/// dataset.text_encoder. Files are read on the CPU threads.
-void attach_langsplat_features(Dataset& dataset, const std::string& dir, const LoadProgress& progress = {});
+/// dataset.text_encoder. Files are read on the CPU threads. A load that would take the dataset
+/// past `memory_budget_bytes` (0: no limit) fails early (io/loading.h LoadBudget).
+void attach_langsplat_features(Dataset& dataset, const std::string& dir, const LoadProgress& progress = {},
+                               uint64_t memory_budget_bytes = 0);
 
 }  // namespace langsvr

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <cstddef>
+#include <cstdint>
 #include <functional>
 #include <string>
 #include <utility>
@@ -67,8 +68,29 @@ bool natural_less(const std::string& a, const std::string& b);
 /// naming it as `what`).
 std::string dataset_subfolder(const std::string& dataset_path, const std::string& option, const char* default_name, const char* what);
 
-/// Runs load(i) for i in [0, n) on the CPU threads. The first failure (lowest index) is
-/// rethrown after all threads stop; later items are skipped once one has failed.
-void parallel_load(size_t n, const std::function<void(size_t)>& load, const LoadProgress& progress);
+/// Bytes a view's pixel data holds: image, priors and language feature maps and rows.
+uint64_t view_bytes(const View& view);
+/// view_bytes summed over the training and held-out views.
+uint64_t dataset_bytes(const Dataset& dataset);
+/// The memory a load may fill: options.memory_budget_bytes, or for 0, 80% of the memory
+/// available now (0, no limit, where that is unknown).
+uint64_t dataset_memory_budget(const DatasetOptions& options);
+
+/// Stops a load early when it will not fit in memory. One pass loads n items (images, priors,
+/// feature maps); after each item the pass's total is extrapolated from the items so far, and
+/// when `held` (what earlier passes hold) plus that exceeds `limit` the load fails with
+/// Error(out_of_memory) naming `source`, long before the memory is actually used.
+struct LoadBudget {
+    std::string source;   ///< the dataset, for the message
+    uint64_t limit = 0;   ///< 0: no limit
+    uint64_t held = 0;    ///< bytes held before this pass
+    std::string what;     ///< what one item is, for the message ("images")
+};
+
+/// Runs load(i) for i in [0, n) on the CPU threads; load returns the bytes item i now holds
+/// (checked against `budget` when given). The first failure (lowest index) is rethrown after
+/// all threads stop; later items are skipped once one has failed.
+void parallel_load(size_t n, const std::function<uint64_t(size_t)>& load, const LoadProgress& progress,
+                   const LoadBudget* budget = nullptr);
 
 }  // namespace langsvr

@@ -14,6 +14,7 @@
 /// Views without a file keep an empty prior (the trainer then skips that term for the view).
 #pragma once
 
+#include <cstdint>
 #include <string>
 
 #include "langsvr/dataset.h"
@@ -31,7 +32,9 @@ ImageF read_depth_prior(const std::string& path, int width, int height);
 ImageF read_geometry_features(const std::string& path, int width, int height);
 
 /// Attaches what `depth_dir` and `feature_dir` hold (either may be "" for none) to every view of
-/// the dataset whose stem has a file there. Files are read on the CPU threads.
-void attach_view_priors(Dataset& dataset, const std::string& depth_dir, const std::string& feature_dir);
+/// the dataset whose stem has a file there. Files are read on the CPU threads. A load that would
+/// take the dataset past `memory_budget_bytes` (0: no limit) fails early (io/loading.h LoadBudget).
+void attach_view_priors(Dataset& dataset, const std::string& depth_dir, const std::string& feature_dir,
+                        uint64_t memory_budget_bytes = 0);
 
 }  // namespace langsvr

@@ -119,6 +119,11 @@ struct TrainOptions {
     double subdivide_min_pixels = 1.0;  ///< children must cover more pixels than this in some view
     bool subdivide_all_first = false;   ///< at the first adapt step split every voxel that may be split (size, max_voxels)
     size_t max_voxels = 10'000'000;
+    /// Memory the run may use, in bytes: the trainer refuses to start (Error out_of_memory) when
+    /// training_memory_estimate() at max_voxels exceeds it, rather than running out of memory
+    /// hours later. 0: 90% of the memory available when the trainer is made (util/system_info.h;
+    /// no check where that is unknown). A huge value turns the check off.
+    uint64_t memory_budget_bytes = 0;
     int sh_degree_start = 3;
     int sh_degree_max = 3;         ///< cap (view-independent scenes need 0 or 1; fewer parameters to overfit)
     raster::RenderSettings render;  ///< background and sampling; sh_degree is driven by the schedule
@@ -150,10 +155,25 @@ struct TrainState {
     double elapsed_seconds = 0;
 };
 
+/// What a CPU training run holds in memory beyond the dataset, as a function of the voxel count
+/// N: N x per_voxel + fixed. An estimate from the sizes of the arrays the trainer and the CPU
+/// rasterizer keep (grid, corner densities, parameters, their gradients and Adam moments, the
+/// per-thread gradient accumulators of the backward pass, the copy a subdivision makes) and the
+/// per-pixel buffers of the largest view; docs/training.md#memory says how close it comes.
+struct TrainingMemoryEstimate {
+    uint64_t per_voxel = 0;
+    uint64_t fixed = 0;
+    uint64_t bytes(size_t voxels) const { return per_voxel * voxels + fixed; }
+};
+/// `feature_channels` is the trained feature width (levels x k, 0 for RGB only), `threads` the
+/// CPU threads, `largest_view_pixels` the biggest training image.
+TrainingMemoryEstimate training_memory_estimate(int feature_channels, int threads, size_t largest_view_pixels);
+
 class Trainer {
 public:
     /// Initializes the grid from the dataset's bounds and training cameras. Throws Error on bad
-    /// options or an empty dataset. The dataset must outlive the trainer.
+    /// options or an empty dataset, and Error(out_of_memory) when the run could outgrow
+    /// memory_budget_bytes. The dataset must outlive the trainer.
     Trainer(const Dataset& dataset, const TrainOptions& options);
 
     /// Runs until `options.iterations`, reporting every log_every iterations and at events.
@@ -185,6 +205,8 @@ public:
 private:
     int scaled(double iterations_in_20k) const;
     void setup_language();
+    /// Throws Error(out_of_memory) when training_memory_estimate at max_voxels exceeds the budget.
+    void check_memory_budget(int feature_channels) const;
     /// Adds the language terms of one view to the loss; returns their weighted sum.
     /// `feature` is [pixels, levels x k]: the rendered latents, or m_f with modulation.
     double language_loss(size_t view_index, const float* feature, const float* confidence, std::vector<float>& dL_dfeature,

@@ -5,6 +5,7 @@
 // The tool's path comes from the environment variable LANGSVR_CLI (CTest sets it to the built
 // langsvr_cli target); without it every test here only prints a message and passes.
 #include <doctest/doctest.h>
+#include <fmt/format.h>
 
 #include <sys/wait.h>
 
@@ -16,8 +17,10 @@
 #include <string>
 
 #include "langsvr/image.h"
+#include "langsvr/render/rasterizer_cuda.h"
 #include "langsvr/train/trainer.h"
 #include "langsvr/util/files.h"
+#include "langsvr/util/system_info.h"
 #include "test_support.h"
 
 namespace fs = std::filesystem;
@@ -332,4 +335,29 @@ TEST_CASE("langsvr mesh writes the surface, and with --query one glTF node per m
     const CliResult missing = run_cli("mesh --scene '" + dir.file("none.lsvr") + "' --out '" + glb + "'");
     CHECK(missing.code != 0);
     CHECK(missing.err.find("none.lsvr") != std::string::npos);
+}
+
+TEST_CASE("langsvr doctor reports the build, CPU, memory and GPU") {
+    REQUIRE_CLI();
+    const CliResult r = run_cli("doctor --threads 3");
+    REQUIRE(r.code == 0);
+    for (const char* section : {"build", "cpu", "memory", "gpu", "compiler", "threads"}) CHECK(r.out.find(section) != std::string::npos);
+    CHECK(r.out.find("3 (LANGSVR_NUM_THREADS=3)") != std::string::npos);
+    const BuildInfo build = build_info();
+    CHECK(r.out.find(build.version) != std::string::npos);
+    CHECK(r.out.find(build.compiler) != std::string::npos);
+    // A problem always comes with its fix; the summary counts them.
+    size_t fixes = 0;
+    for (size_t at = r.out.find("fix: "); at != std::string::npos; at = r.out.find("fix: ", at + 1)) ++fixes;
+    if (fixes == 0)
+        CHECK(r.out.find("everything langsvr needs is in place") != std::string::npos);
+    else
+        CHECK(r.out.find(fmt::format("{} problem", fixes)) != std::string::npos);
+    std::string reason;
+    if (!raster::cuda_device_available(&reason)) {
+        const CliResult gpu = run_cli("doctor --require-gpu");
+        CHECK(gpu.code == 1);
+        if (!build.with_cuda) CHECK(gpu.out.find("built without CUDA") != std::string::npos);
+    }
+    CHECK(run_cli("doctor --bogus").code == 2);
 }

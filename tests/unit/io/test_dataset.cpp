@@ -104,3 +104,54 @@ TEST_CASE("load_dataset detects the kind from the path") {
     opt.downscale = -2;
     LANGSVR_CHECK_ERROR_CONTAINS(load_dataset(dir.path().string(), opt), "downscale");
 }
+
+TEST_CASE("a dataset load that would exceed memory_budget_bytes stops early, naming the dataset and the fix") {
+    TempDir dir;
+    json doc = {{"camera_angle_x", 1.0}};
+    doc["frames"] = json::array();
+    const int n = 12;
+    for (int i = 0; i < n; ++i) {
+        const std::string name = fmt::format("v{}.png", i);
+        write_png(dir.file(name), pattern_image(32, 16, 3, i));
+        doc["frames"].push_back({{"file_path", name}, {"transform_matrix", gl_matrix(ring_camera(i, n, 32, 16))}});
+    }
+    write_file(dir.file("transforms.json"), doc.dump());
+    DatasetOptions opt;
+    opt.test_every = 0;
+    const uint64_t per_view = 32 * 16 * 3;
+
+    opt.memory_budget_bytes = per_view * n;  // exactly enough
+    CHECK(dataset_bytes(load_dataset(dir.path().string(), opt)) == per_view * n);
+
+    opt.memory_budget_bytes = per_view * n - 1;
+    size_t loaded = 0;
+    try {
+        (void)load_dataset(dir.path().string(), opt, [&](size_t done, size_t) { loaded = done; });
+        FAIL("expected Error(out_of_memory)");
+    } catch (const Error& e) {
+        INFO(e.what());
+        CHECK(e.status() == Status::out_of_memory);
+        CHECK(std::string(e.what()).find(dir.path().string()) != std::string::npos);
+        CHECK(std::string(e.what()).find("--downscale") != std::string::npos);
+    }
+    // The projection from the first images stops the load before the rest are decoded.
+    CHECK(loaded < size_t(n));
+
+    // Downscaling, as the message suggests, makes it fit.
+    opt.downscale = 2;
+    CHECK(load_dataset(dir.path().string(), opt).train.size() == size_t(n));
+}
+
+TEST_CASE("view_bytes counts every per-pixel buffer of a view") {
+    View v;
+    v.image = Image8(4, 2, 3);
+    v.depth_prior = ImageF(4, 2, 1);
+    v.geometry_features = ImageF(4, 2, 5);
+    LanguageFeatures f;
+    f.dim = 3;
+    f.num_rows = 2;
+    f.rows.assign(6, 0.0f);
+    f.levels.assign(4, ImageT<int32_t>(4, 2, 1));
+    v.language = f;
+    CHECK(view_bytes(v) == 4 * 2 * 3 + 4 * 2 * 4 + 4 * 2 * 5 * 4 + 6 * 4 + 4 * 4 * 2 * 4);
+}
