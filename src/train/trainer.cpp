@@ -106,11 +106,15 @@ TrainingMemoryEstimate training_memory_estimate(int feature_channels, int thread
     const uint64_t corners = 3 * (16 + 24);       // ~3 grid points per voxel: density, grad, Adam + lookup entry
     const uint64_t backward = T * ((8 + 3 + 3 + F + 1) * 4 + 8);  // per-thread accumulators (rasterizer_cpu.cpp)
     const uint64_t other = 8 + 4 * 4;             // subdivision priority, per-voxel colour and max weight
-    TrainingMemoryEstimate e;
-    e.per_voxel = grid + corners + 4 * params + (params + grid) + backward + other;
     // Per pixel of the largest view: the kept hits (~64 per pixel at 24 B) and ~4 copies of every
     // rendered channel (outputs, gradients, targets, modulation workspace).
-    e.fixed = uint64_t(largest_view_pixels) * (64 * 24 + 4 * (12 + 2 * F) * 4);
+    const uint64_t per_pixel = 64 * 24 + 4 * (12 + 2 * F) * 4;
+    // The arrays above are not all: allocator slack, the scene encoded for a checkpoint and the
+    // adapt step's temporaries add about half again. Measured: lego at 200x200, 2 threads, peak
+    // RSS 910 MiB at 410k voxels against 887 MiB estimated (docs/training.md#memory).
+    TrainingMemoryEstimate e;
+    e.per_voxel = (grid + corners + 4 * params + (params + grid) + backward + other) * 3 / 2;
+    e.fixed = uint64_t(largest_view_pixels) * per_pixel * 3 / 2;
     return e;
 }
 
