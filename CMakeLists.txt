@@ -30,7 +30,11 @@ if(LANGSVR_FUZZ)
                         "(Debian packages clang and libclang-rt-14-dev; scripts/setup.sh installs them)")
   endif()
   # Coverage for libFuzzer in everything the fuzz targets reach; only they link the fuzzer itself.
-  add_compile_options(-fsanitize=fuzzer-no-link)
+  # CI's short runs over the seed corpora turn it off: it costs a third more compile time.
+  option(LANGSVR_FUZZ_COVERAGE "Instrument the whole build for libFuzzer's coverage feedback" ON)
+  if(LANGSVR_FUZZ_COVERAGE)
+    add_compile_options(-fsanitize=fuzzer-no-link)
+  endif()
 endif()
 
 list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake")

@@ -20,12 +20,12 @@ command -v clang++ >/dev/null || { echo "sanitize: clang++ not found: run script
 # -O1: fast enough to run the suite, little enough optimisation that reports point at real lines.
 common=(-DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_BUILD_TYPE=RelWithDebInfo
         "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g1" "-DCMAKE_C_FLAGS_RELWITHDEBINFO=-O1 -g1"
-        -DLANGSVR_WITH_CUDA=OFF -DLANGSVR_BUILD_BENCH=OFF -DLANGSVR_BUILD_EXAMPLES=OFF -DLANGSVR_BUILD_TESTS=ON
-        -DCMAKE_UNITY_BUILD=ON)
+        -DLANGSVR_WITH_CUDA=OFF -DLANGSVR_BUILD_BENCH=OFF -DLANGSVR_BUILD_EXAMPLES=OFF -DLANGSVR_BUILD_TESTS=ON)
 
 case "$mode" in
   address)
-    cmake -S . -B build-asan "${common[@]}" -DLANGSVR_SANITIZE=address,undefined -DLANGSVR_FUZZ=ON
+    cmake -S . -B build-asan "${common[@]}" -DLANGSVR_SANITIZE=address,undefined -DLANGSVR_FUZZ=ON \
+      -DLANGSVR_FUZZ_COVERAGE=OFF
     cmake --build build-asan -j "$jobs"
     export ASAN_OPTIONS=detect_leaks=1:abort_on_error=0:strict_string_checks=1:detect_stack_use_after_return=1
     export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1

@@ -671,7 +671,9 @@ std::vector<MeshPart> read_mesh_gltf(const std::string& path) {
                         fmt::format("{} has a transform; read_mesh_gltf reads untransformed nodes only", what));
         MeshPart part;
         part.name = node.name;
-        const tinygltf::Value& label = node.extras.Get("label");
+        // Value::Get(key) asserts an object: extras may be absent (null) or any JSON value.
+        static const tinygltf::Value kNoLabel;
+        const tinygltf::Value& label = node.extras.IsObject() ? node.extras.Get("label") : kNoLabel;
         if (label.IsNumber()) {
             // Read as a double: tinygltf's int conversion is undefined for values out of range.
             const double value = label.GetNumberAsDouble();

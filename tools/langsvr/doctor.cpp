@@ -100,7 +100,7 @@ int cmd_doctor(int argc, char** argv) {
     }
 
     fmt::print("\n{}\n", r.problems == 0 ? "everything langsvr needs is in place"
-                                         : fmt::format("{} problem{} (see fix: lines)", r.problems, r.problems == 1 ? "" : "s"));
+                                         : fmt::format("{} problem{}, each with the fix under it", r.problems, r.problems == 1 ? "" : "s"));
     std::fflush(stdout);
     return args.flag("require-gpu") && !gpu ? 1 : 0;
 }

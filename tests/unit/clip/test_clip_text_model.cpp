@@ -227,7 +227,10 @@ TEST_CASE("clip text model: both reference towers match OpenCLIP's float64 embed
     const nlohmann::json* ref = test::clip_reference_or_skip();
     const ClipTokenizer* tok = test::clip_tokenizer_or_skip();
     if (!ref || !tok) return;
-    for (const auto& [key, m] : (*ref)["models"].items()) {
+    for (const auto& item : (*ref)["models"].items()) {
+        // Not a structured binding: clang 14 cannot capture one in INFO's lambda.
+        const std::string key = item.key();
+        const nlohmann::json& m = item.value();
         INFO("model " << key);
         ClipTextModelOptions o;
         o.heads = m["heads"];  // the files' metadata does not say (width 32 is not 64 per head)

@@ -289,7 +289,10 @@ inline tinygltf::Model check_gltf_valid(const std::string& path) {
             CHECK(p.material >= -1);
             size_t vertices = 0;
             bool first = true;
-            for (const auto& [name, index] : p.attributes) {
+            for (const auto& attribute : p.attributes) {
+                // Not a structured binding: clang 14 cannot capture one in INFO's lambda.
+                const std::string& name = attribute.first;
+                const int index = attribute.second;
                 INFO("attribute " << name);
                 bool known = kSemantics.count(name) > 0 || name.rfind('_', 0) == 0;
                 for (const auto& prefix : kIndexed)
