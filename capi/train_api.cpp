@@ -8,6 +8,7 @@
 #include "langsvr/train/data_source.h"
 #include "langsvr/train/train_options_io.h"
 #include "langsvr/train/trainer.h"
+#include "langsvr/util/files.h"
 
 using namespace langsvr;
 
@@ -99,6 +100,7 @@ LANGSVR_API langsvr_status langsvr_train(langsvr_scene** out, langsvr_context* c
     if (o.checkpoint_path) {
         t.checkpoint_path = o.checkpoint_path;
         t.checkpoint_every = o.checkpoint_every;
+        remove_stale_temp_files(t.checkpoint_path);  // left by a run killed while writing it
     }
     t.log_every = std::max(1, o.progress_every);
     // Overrides come last, so they win over the struct's fields (a changed "iterations" keeps

@@ -163,6 +163,13 @@ int cmd_train(int argc, char** argv) {
     fs::create_directories(out);
     o.checkpoint_path = (out / "scene.ckpt").string();
     o.checkpoint_every = int(args.get_int("checkpoint-every", std::max(1, iterations / 10), 0));
+    const std::string scene_path = (out / "scene.lsvr").string();
+    auto test_png = [&](size_t i) { return (out / fmt::format("test_{:03d}.png", i)).string(); };
+    // A run killed while writing one of its files (SIGKILL) left a temporary file beside it;
+    // nothing reads those, and a resumed run removes them.
+    remove_stale_temp_files(o.checkpoint_path);
+    remove_stale_temp_files(scene_path);
+    for (size_t i = 0; i < data.test.size(); ++i) remove_stale_temp_files(test_png(i));
     Trainer trainer(data, o);
     if (trainer.codec_fit()) fmt::print("  {}\n", describe(*trainer.codec_fit()));
     if (args.flag("resume") && fs::exists(o.checkpoint_path)) {
@@ -178,9 +185,8 @@ int cmd_train(int argc, char** argv) {
     });
     const raster::RenderSettings s = trainer.render_settings();
     for (size_t i = 0; i < data.test.size(); ++i)
-        write_png((out / fmt::format("test_{:03d}.png", i)).string(), to_image8(render_rgb(trainer.scene(), data.test[i].camera, s)));
+        write_png(test_png(i), to_image8(render_rgb(trainer.scene(), data.test[i].camera, s)));
     if (!data.test.empty()) print_eval(evaluate_views(trainer.scene(), data.test, s), "held-out");
-    const std::string scene_path = (out / "scene.lsvr").string();
     write_scene_file(scene_path, trainer.export_scene());
     fmt::print("scene written to {} (checkpoint {})\n", scene_path, o.checkpoint_path);
     return 0;
