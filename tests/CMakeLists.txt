@@ -32,11 +32,15 @@ foreach(module_dir ${LANGSVR_TEST_MODULES})
   endif()
 endforeach()
 
-# The CLI tests run the built tool; they skip with a message where LANGSVR_CLI is unset.
-if(TARGET langsvr_cli AND TARGET test_cli)
-  set_tests_properties(cli PROPERTIES ENVIRONMENT "LANGSVR_CLI=$<TARGET_FILE:langsvr_cli>")
-  add_dependencies(test_cli langsvr_cli)
-endif()
+# The CLI tests and the crash test (SIGKILL and resume of `langsvr train`) run the built tool;
+# they skip with a message where LANGSVR_CLI is unset.
+foreach(module cli crash)
+  if(TARGET langsvr_cli AND TARGET test_${module})
+    set_tests_properties(${module} PROPERTIES ENVIRONMENT "LANGSVR_CLI=$<TARGET_FILE:langsvr_cli>")
+    add_dependencies(test_${module} langsvr_cli)
+  endif()
+endforeach()
+
 
 # The end-to-end reconstruction test trains for about 3 minutes; pin its thread count so its
 # result is the recorded one (gradient sums are per thread).
