@@ -41,6 +41,11 @@ foreach(module cli crash)
   endif()
 endforeach()
 
+# The concurrency test queries one scene from many threads through the C ABI (the shared
+# library) as well as through the C++ core.
+if(TARGET test_concurrency)
+  target_link_libraries(test_concurrency PRIVATE langsvr)
+endif()
 
 # The end-to-end reconstruction test trains for about 3 minutes; pin its thread count so its
 # result is the recorded one (gradient sums are per thread).
