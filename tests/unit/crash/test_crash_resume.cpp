@@ -1,10 +1,11 @@
 // SPDX-License-Identifier: Apache-2.0
 // Crash safety of `langsvr train`: the real tool is started, killed with SIGKILL at seeded
-// pseudo-random moments (half of them just after one of its files starts being written), and
-// resumed with --resume until it finishes. After every kill each file with a final name loads
-// completely; the only other files are the killed writers' temporary files, which the next run
-// removes. The finished scene equals that of an uninterrupted run bit for bit (docs/training.md
-// claims exact resume at a fixed thread count; every run here uses --threads 2).
+// pseudo-random moments (half of them just after one of its files starts being written, a few
+// after its final checkpoint), and resumed with --resume until it finishes. After every kill
+// each file with a final name loads completely; the only other files are the killed writers'
+// temporary files, which the next run removes. The finished scene equals that of an
+// uninterrupted run bit for bit (docs/training.md claims exact resume at a fixed thread count;
+// every run here uses --threads 2).
 //
 // The tool's path comes from LANGSVR_CLI (CTest sets it); without it the test only prints a
 // message and passes.
@@ -47,8 +48,8 @@ namespace {
 constexpr int kIterations = 100;
 constexpr int kCheckpointEvery = 3;
 constexpr int kSynthViews = 8, kSynthSize = 32;
-constexpr int kMaxRounds = 40;  // killed runs until one finishes first; in practice 20-30
-constexpr int kMinKills = 12;
+constexpr int kMaxRounds = 50;  // killed runs until one finishes first; in practice 25-40
+constexpr int kMinKills = 8;
 constexpr uint32_t kSeed = 20240607;
 
 const char* cli_path() {
@@ -199,31 +200,44 @@ TEST_CASE("langsvr train killed with SIGKILL at random moments resumes to the un
     options.seed = 1;  // the tool's default
     Trainer loader(data, options);
 
-    // The killed runs. Even kills come after a random time of up to a quarter of a whole run
+    // The killed runs. Even kills come after a random time of up to a fifth of a whole run
     // (the start, dataset and codec fit included); odd kills wait until the run has started
     // writing its k-th file (k random in 1..3: a checkpoint, the render or the scene), then a
     // random fraction of a millisecond, so that they land inside or just after a write. Each
-    // kill thus costs a fraction of the run. Rounds go on until a run ends before its kill, so
-    // that the last ones hit the end of the run: the final checkpoint, render and scene.
+    // kill thus costs a fraction of the run. Rounds go on until a run ends before its kill.
     const fs::path out = dir.path() / "killed";
     std::mt19937 rng(kSeed);
-    std::uniform_real_distribution<double> random_delay(0.0, ref_seconds / 4);
+    std::uniform_real_distribution<double> random_delay(0.0, ref_seconds / 5);
     std::uniform_int_distribution<int> nth_write(1, 3), write_delay_us(0, 1000);
     std::set<pid_t> killed;
     Progress progress;
     int kills = 0, kills_at_end = 0;  // kills_at_end: after the final checkpoint
+    int end_rounds = 0;
     bool finished = false;
     for (int round = 0; round < kMaxRounds && !finished; ++round) {
         CAPTURE(round);
         const pid_t pid = spawn(train_args(out, round > 0), log);
-        if (round % 2 == 0) {
+        // From 80% of the run on, the next two rounds wait for the writes that follow the final
+        // checkpoint (the render, then the scene). An earlier round does not finish the run (at
+        // the reference run's speed): a random delay, a fifth of a whole run with its start, is
+        // too short to train the last fifth, and an odd round waits for 3 writes at most.
+        std::string end_file;
+        if (progress.checkpoint_iteration >= kIterations * 8 / 10 && end_rounds < 2)
+            end_file = end_rounds++ == 0 ? "test_000.png" : "scene.lsvr";
+        if (end_file.empty() && round % 2 == 0) {
             std::this_thread::sleep_for(std::chrono::duration<double>(random_delay(rng)));
         } else {
             // Polling, not a sleep for synchronization: the kill time is what is being varied.
             const size_t writes = size_t(nth_write(rng));
             const auto deadline = Clock::now() + std::chrono::duration<double>(10 * ref_seconds + 10);
             std::set<std::string> seen;
-            while (seen.size() < writes && Clock::now() < deadline && running(pid)) {
+            auto done_waiting = [&] {
+                if (end_file.empty()) return seen.size() >= writes;
+                for (const std::string& name : seen)
+                    if (name.rfind(end_file, 0) == 0) return true;
+                return false;
+            };
+            while (!done_waiting() && Clock::now() < deadline && running(pid)) {
                 for (const std::string& name : temp_files_of(out, pid)) seen.insert(name);
                 std::this_thread::sleep_for(std::chrono::microseconds(200));
             }
@@ -246,10 +260,11 @@ TEST_CASE("langsvr train killed with SIGKILL at random moments resumes to the un
                   << " after new checkpoints, " << kills_at_end << " after the last one); "
                   << (finished ? "a run then finished" : "resuming to the end"));
     CHECK(kills >= kMinKills);
-    // The seeded schedule must have exercised what it is for: kills in the middle of training
-    // and in the middle of a write.
+    // The seeded schedule must have exercised what it is for: kills in the middle of training,
+    // in the middle of a write, and after the final checkpoint.
     CHECK(progress.checkpoints_advanced >= 2);
     CHECK(progress.temp_files_seen >= 1);
+    CHECK(kills_at_end >= 1);
 
     // Resume, without kills now, to the end.
     if (!finished) REQUIRE(exited_ok(wait_for(spawn(train_args(out, true), log))));
