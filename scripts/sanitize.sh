@@ -8,7 +8,7 @@
 #   scripts/sanitize.sh thread    TSan (build-tsan): the concurrent-query test (8 threads on one
 #                                 scene through the C ABI and the C++ API).
 #
-# Not run here: `acceptance` (a timed quality target, meaningless when instrumented), `package`
+# Not run here: `acceptance` (a quality target that trains for minutes), `package`
 # (installs and rebuilds outside the tree) and `python` (a sanitized liblangsvr.so needs the
 # sanitizer runtime preloaded into python3). The Release tree (scripts/run_tests.sh) runs those.
 set -euo pipefail
@@ -25,7 +25,7 @@ common=(-DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_BUILD_TYPE
 case "$mode" in
   address)
     cmake -S . -B build-asan "${common[@]}" -DLANGSVR_SANITIZE=address,undefined -DLANGSVR_FUZZ=ON \
-      -DLANGSVR_FUZZ_COVERAGE=OFF
+      -DLANGSVR_FUZZ_COVERAGE=OFF -DLANGSVR_TEST_MODULES=all -DLANGSVR_SKIP_TEST_MODULES=acceptance
     cmake --build build-asan -j "$jobs"
     export ASAN_OPTIONS=detect_leaks=1:abort_on_error=0:strict_string_checks=1:detect_stack_use_after_return=1
     export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
@@ -34,7 +34,7 @@ case "$mode" in
     ctest --output-on-failure --timeout 1200 -j "$jobs" -E '^(acceptance|package|python)$'
     ;;
   thread)
-    cmake -S . -B build-tsan "${common[@]}" -DLANGSVR_SANITIZE=thread
+    cmake -S . -B build-tsan "${common[@]}" -DLANGSVR_SANITIZE=thread "-DLANGSVR_TEST_MODULES=concurrency"
     cmake --build build-tsan -j "$jobs" --target test_concurrency
     export TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1
     cd build-tsan

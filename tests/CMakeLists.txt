@@ -16,10 +16,20 @@ target_include_directories(langsvr_test_support SYSTEM PUBLIC
 target_compile_definitions(langsvr_test_support PUBLIC
   LANGSVR_SHARED_DIR="${LANGSVR_SHARED_DIR}" LANGSVR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
 
-file(GLOB LANGSVR_TEST_MODULES LIST_DIRECTORIES true "${CMAKE_CURRENT_SOURCE_DIR}/unit/*")
-foreach(module_dir ${LANGSVR_TEST_MODULES})
+# Which modules to build: all by default. CI's trees split them (docs/testing.md): the Release
+# tree builds only what needs optimised code, the sanitized tree everything else.
+set(LANGSVR_TEST_MODULES "all" CACHE STRING "tests/unit folders to build as test modules (\"all\" or a list)")
+set(LANGSVR_SKIP_TEST_MODULES "" CACHE STRING "tests/unit folders not to build")
+file(GLOB _langsvr_module_dirs LIST_DIRECTORIES true "${CMAKE_CURRENT_SOURCE_DIR}/unit/*")
+foreach(module_dir ${_langsvr_module_dirs})
+  get_filename_component(module ${module_dir} NAME)
+  if(NOT "${LANGSVR_TEST_MODULES}" STREQUAL "all" AND NOT module IN_LIST LANGSVR_TEST_MODULES)
+    continue()
+  endif()
+  if(module IN_LIST LANGSVR_SKIP_TEST_MODULES)
+    continue()
+  endif()
   if(IS_DIRECTORY ${module_dir})
-    get_filename_component(module ${module_dir} NAME)
     file(GLOB module_sources CONFIGURE_DEPENDS "${module_dir}/*.cpp")
     if(module_sources)
       add_executable(test_${module} ${module_sources})

@@ -12,6 +12,7 @@
 
 #include "langsvr/common.h"
 #include "langsvr/language/autoencoder.h"
+#include "langsvr/util/system_info.h"
 #include "langsvr/language/feature_codec.h"
 #include "langsvr/query/relevancy.h"
 #include "langsvr/query/scene_query.h"
@@ -250,6 +251,12 @@ TEST_CASE("MLP: layers and flat parameters, forward equals the tape, rows do not
 }
 
 TEST_CASE("autoencoder: rows built from 8 directions reach a held-out cosine above 0.95") {
+    if (!build_info().sanitizers.empty()) {
+        // 2000 steps of the full-size networks: ~15 s optimised, over 3 minutes instrumented. The
+        // same code runs in the other cases here; CI's Release tree runs this one (docs/testing.md).
+        MESSAGE("skipped in a sanitized build: the default-size training is a Release-tree test");
+        return;
+    }
     std::mt19937_64 rng(31);
     const int dim = 512, k = 32;
     const size_t count = 6000;
