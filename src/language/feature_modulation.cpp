@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <string>
 
 #include <Eigen/Dense>
@@ -214,6 +215,48 @@ void FeatureModulationT<T>::init(int k_, int slots_, int hidden_, uint64_t seed)
         const double bound = std::sqrt(6.0 / (9.0 * in_channels(l)));  // He-uniform for ReLU
         for (T& v : conv_weight[l]) v = T(bound * draw());
     }
+}
+
+template <class T>
+void FeatureModulationT<T>::init_embedding_prototypes(const T* latents, size_t count, double sharpness) {
+    if (empty()) fail("init_embedding_prototypes on an uninitialized module");
+    if (!latents && count > 0) fail("init_embedding_prototypes: null latents");
+    if (!(sharpness > 0) || !std::isfinite(sharpness)) fail(fmt::format("init_embedding_prototypes: sharpness {} must be > 0", sharpness));
+    if (count == 0) return;
+    auto distance2 = [&](size_t a, const T* b) {
+        double d = 0;
+        for (int j = 0; j < k; ++j) {
+            const double x = double(latents[a * size_t(k) + size_t(j)]) - double(b[j]);
+            d += x * x;
+        }
+        return d;
+    };
+    // Farthest-point order: each new prototype is the latent farthest from those already chosen;
+    // stop early when every latent coincides with one (fewer distinct targets than slots).
+    std::vector<double> nearest(count, std::numeric_limits<double>::infinity());
+    size_t next = 0, chosen = 0;
+    double mean_norm2 = 0;
+    for (; chosen < size_t(slots); ++chosen) {
+        const T* c = latents + next * size_t(k);
+        std::copy(c, c + k, e2.begin() + std::ptrdiff_t(chosen * size_t(k)));
+        for (int j = 0; j < k; ++j) mean_norm2 += double(c[j]) * double(c[j]);
+        double farthest = -1;
+        for (size_t i = 0; i < count; ++i) {
+            nearest[i] = std::min(nearest[i], distance2(i, c));
+            if (nearest[i] > farthest) {
+                farthest = nearest[i];
+                next = i;
+            }
+        }
+        if (farthest <= 0) {
+            ++chosen;
+            break;
+        }
+    }
+    mean_norm2 = std::max(mean_norm2 / double(chosen), 1e-12);
+    // E1 = sharpness E2^T / mean |c|^2 on the chosen slots: logit_a = sharpness (m_r . c_a) / s.
+    for (size_t a = 0; a < chosen; ++a)
+        for (int j = 0; j < k; ++j) e1[size_t(j) * size_t(slots) + a] = T(sharpness * double(e2[a * size_t(k) + size_t(j)]) / mean_norm2);
 }
 
 template <class T>

@@ -41,6 +41,7 @@ const std::vector<Field>& fields() {
         LANGSVR_FIELD("lr_confidence", o.lr_confidence),
         LANGSVR_FIELD("modulation", o.modulation),
         LANGSVR_FIELD("lr_modulation", o.lr_modulation),
+        LANGSVR_FIELD("modulation_init", o.modulation_init),
         LANGSVR_FIELD("lambda_raw_rgb", o.lambda_raw_rgb),
         LANGSVR_FIELD("codec", o.codec),
         LANGSVR_FIELD("codec_hidden", o.codec_hidden),

@@ -57,6 +57,8 @@ void validate_options(const TrainOptions& o) {
     if (!(o.language_stage_from >= 0 && o.language_stage_from < 1)) bad("language_stage_from must be in [0, 1)");
     if (!(o.lambda_raw_rgb >= 0) || !std::isfinite(o.lambda_raw_rgb)) bad("lambda_raw_rgb must be finite and >= 0");
     if (o.codec != "pca" && o.codec != "autoencoder") bad(fmt::format("codec '{}' must be pca or autoencoder", o.codec));
+    if (o.modulation_init != "prototypes" && o.modulation_init != "random")
+        bad(fmt::format("modulation_init '{}' must be prototypes or random", o.modulation_init));
 }
 
 /// "256,128" -> {256, 128}: the autoencoder's hidden widths (option codec_hidden; may be empty).
@@ -270,6 +272,11 @@ void Trainer::setup_language() {
                                     "modulation=false to distil several)",
                                     m_options.language_levels));
         lang.modulation.init(k, kModulationSlots, kModulationHidden, m_options.seed);
+        if (m_options.modulation_init == "prototypes") {
+            std::vector<float> targets;
+            for (const std::vector<float>& view : m_view_latents) targets.insert(targets.end(), view.begin(), view.end());
+            lang.modulation.init_embedding_prototypes(targets.data(), targets.size() / size_t(k));
+        }
         m_modulation_grad.zeros_like(lang.modulation);
         m_state.modulation.assign(FeatureModulation::kNumGroups, {});
     }

@@ -156,6 +156,15 @@ struct FeatureModulationT {
     /// Error(invalid_argument) unless 1 <= k, slots <= kModulationMaxDim and
     /// 1 <= hidden <= kModulationMaxHidden.
     void init(int k, int slots = kModulationSlots, int hidden = kModulationHidden, uint64_t seed = 0);
+    /// Replaces the random embedding with prototypes of the training targets, so that m_f
+    /// starts as a soft nearest-prototype lookup of m_r instead of a near-uniform mix: the rows
+    /// of E2 are `slots` of the `count` latents [count, k], chosen farthest-point first (the
+    /// first row, then each time the latent farthest from those chosen; duplicates are not
+    /// chosen twice, and slots left over keep their random rows), and E1 = sharpness E2^T / s,
+    /// s the mean squared length of the chosen rows. With the random init the softmax is nearly
+    /// uniform, m_f is nearly constant and L_f's gradient reaching m_r is ~1/M of its size.
+    /// Throws Error(invalid_argument) on an uninitialized module, null latents or sharpness <= 0.
+    void init_embedding_prototypes(const T* latents, size_t count, double sharpness = 10.0);
     /// Same sizes as `other`, every value zero (a gradient buffer for `other`).
     void zeros_like(const FeatureModulationT& other);
     /// Sets every value to zero, keeping the sizes.

@@ -53,6 +53,11 @@ struct TrainOptions {
     /// Off by default: at these settings it slows the language fit (docs/language.md).
     bool modulation = false;
     double lr_modulation = 0.01;  ///< Adam rate of all its parameter groups
+    /// How the module's softmax embedding starts: "prototypes" (E2 = farthest-point samples of
+    /// the encoded training targets, E1 their sharpened transpose: m_f starts as a soft
+    /// nearest-target lookup, FeatureModulation::init_embedding_prototypes) or "random" (small
+    /// random E1, E2: a near-uniform softmax whose m_f barely depends on m_r at first).
+    std::string modulation_init = "prototypes";
     /// With modulation: weight of an extra MSE on the rasterized image m_i itself. Without it
     /// the module's shift can paint the image from the features and nothing holds m_i (and the
     /// geometry) to the photos (docs/benchmarks.md, language ablation). 0: m_m alone, as in LangSVR.

@@ -596,3 +596,52 @@ TEST_CASE("feature modulation timing" * doctest::skip()) {
                      << " ms, backward " << best_bwd << " ms, total " << best_fwd + best_bwd << " ms");
     }
 }
+
+TEST_CASE("feature modulation: prototype init makes m_f a soft nearest-target lookup") {
+    std::mt19937_64 rng(91);
+    std::normal_distribution<double> normal;
+    const int k = 8, distinct = 5, slots = 16;
+    std::vector<std::vector<float>> prototypes(distinct, std::vector<float>(k));
+    for (auto& p : prototypes) {
+        double n2 = 0;
+        for (float& v : p) n2 += (v = float(normal(rng))) * double(v);
+        for (float& v : p) v = float(v / std::sqrt(n2));  // unit length, as the codecs' latents
+    }
+    // 60 targets, each one of the 5 prototypes: duplicates must not take two slots.
+    std::vector<float> targets;
+    for (int i = 0; i < 60; ++i) {
+        const auto& p = prototypes[size_t(rng() % distinct)];
+        targets.insert(targets.end(), p.begin(), p.end());
+    }
+    for (const auto& p : prototypes) targets.insert(targets.end(), p.begin(), p.end());  // all five present
+    FeatureModulation m;
+    m.init(k, slots, 4, 3);
+    const std::vector<float> random_e2 = m.e2;
+    m.init_embedding_prototypes(targets.data(), targets.size() / k);
+    // The first five rows of E2 are the five prototypes (in some order); the rest are untouched.
+    std::vector<int> found(distinct, 0);
+    for (int a = 0; a < distinct; ++a)
+        for (int d = 0; d < distinct; ++d)
+            found[size_t(d)] += std::equal(prototypes[size_t(d)].begin(), prototypes[size_t(d)].end(), m.e2.begin() + a * k);
+    CHECK(found == std::vector<int>(distinct, 1));
+    CHECK(std::equal(m.e2.begin() + distinct * k, m.e2.end(), random_e2.begin() + distinct * k));
+    // Embedding a prototype returns it (within 10%), and the embedding now depends on
+    // m_r: the random init maps every input to nearly the same m_f.
+    FeatureModulation random;
+    random.init(k, slots, 4, 3);
+    std::vector<float> m_f(k), r0(k), r1(k);
+    for (const auto& p : prototypes) {
+        m.embed(p.data(), m_f.data());
+        double err2 = 0;
+        for (int j = 0; j < k; ++j) err2 += double(m_f[size_t(j)] - p[size_t(j)]) * (m_f[size_t(j)] - p[size_t(j)]);
+        CHECK(std::sqrt(err2) < 0.1);  // neighbours at cosine ~0.7 still get a few percent
+    }
+    random.embed(prototypes[0].data(), r0.data());
+    random.embed(prototypes[1].data(), r1.data());
+    double spread_random = 0;
+    for (int j = 0; j < k; ++j) spread_random += std::abs(double(r0[size_t(j)]) - r1[size_t(j)]);
+    CHECK(spread_random < 0.2);  // what the prototype init fixes
+    LANGSVR_CHECK_ERROR_CONTAINS(m.init_embedding_prototypes(targets.data(), 1, 0.0), "sharpness");
+    FeatureModulation uninitialized;
+    LANGSVR_CHECK_ERROR_CONTAINS(uninitialized.init_embedding_prototypes(targets.data(), 1), "uninitialized");
+}
