@@ -3,6 +3,7 @@
 /// @brief Interleaved images (row-major, channels innermost) and their file formats.
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -33,6 +34,10 @@ Image8 read_image8(const std::string& path);
 /// Reads a PNG, JPEG or EXR as float. 8-bit values map to [0,1]; 16-bit PNG values keep their
 /// integer value (so a 16-bit depth PNG gives millimetres or whatever unit it was written in).
 ImageF read_image_float(const std::string& path);
+/// read_image8 on an encoded file held in memory; `source` names it in error messages.
+Image8 decode_image8(const uint8_t* data, size_t size, const std::string& source);
+/// read_image_float on an encoded file held in memory; `source` names it in error messages.
+ImageF decode_image_float(const uint8_t* data, size_t size, const std::string& source);
 /// Writes an 8-bit PNG (1, 3 or 4 channels) through a temporary file and a rename.
 void write_png(const std::string& path, const Image8& image);
 /// Writes a float image as an OpenEXR file (any channel count; 1 -> "Y", 3 -> "R,G,B",

@@ -60,24 +60,26 @@ bool is_dir(const fs::path& p) {
 
 // ---- binary ----
 
+// Reads the bytes of a file held by the caller; every read is bounds-checked.
 class ByteReader {
 public:
-    ByteReader(std::vector<uint8_t> bytes, std::string path) : m_b(std::move(bytes)), m_path(std::move(path)) {}
+    ByteReader(const uint8_t* data, size_t size, const std::string& path) : m_data(data), m_size(size), m_path(path) {}
 
     template <class T>
     T get(const char* what) {
-        if (m_b.size() - m_pos < sizeof(T))
+        if (m_size - m_pos < sizeof(T))
             throw Error(Status::format_error, fmt::format("{}: truncated at byte {} of {} while reading {}", m_path, m_pos,
-                                                          m_b.size(), what));
+                                                          m_size, what));
         T v;
-        std::memcpy(&v, m_b.data() + m_pos, sizeof(T));  // COLMAP files and our hosts are little-endian
+        std::memcpy(&v, m_data + m_pos, sizeof(T));  // COLMAP files and our hosts are little-endian
         m_pos += sizeof(T);
         return v;
     }
     std::string get_cstring(const char* what) {
-        const auto begin = m_b.begin() + std::ptrdiff_t(m_pos);
-        const auto nul = std::find(begin, m_b.end(), uint8_t(0));
-        if (nul == m_b.end())
+        const uint8_t* begin = m_data + m_pos;
+        const uint8_t* end = m_data + m_size;
+        const uint8_t* nul = std::find(begin, end, uint8_t(0));
+        if (nul == end)
             throw Error(Status::format_error,
                         fmt::format("{}: truncated at byte {} while reading {} (no terminating NUL)", m_path, m_pos, what));
         std::string s(begin, nul);
@@ -85,29 +87,33 @@ public:
         return s;
     }
     void skip(uint64_t count, uint64_t item_size, const char* what) {
-        if (item_size && count > (m_b.size() - m_pos) / item_size)
+        if (item_size && count > (m_size - m_pos) / item_size)
             throw Error(Status::format_error, fmt::format("{}: truncated at byte {}: {} needs {} x {} bytes, {} left", m_path,
-                                                          m_pos, what, count, item_size, m_b.size() - m_pos));
+                                                          m_pos, what, count, item_size, m_size - m_pos));
         m_pos += size_t(count * item_size);
     }
     // Rejects counts that cannot fit in the rest of the file before anything is reserved.
     void check_count(uint64_t count, size_t min_record, const char* what) {
-        if (count > (m_b.size() - m_pos) / min_record)
+        if (count > (m_size - m_pos) / min_record)
             throw Error(Status::format_error, fmt::format("{}: {} count {} does not fit in the file's {} remaining bytes",
-                                                          m_path, what, count, m_b.size() - m_pos));
+                                                          m_path, what, count, m_size - m_pos));
     }
     size_t pos() const { return m_pos; }
-    size_t size() const { return m_b.size(); }
+    size_t size() const { return m_size; }
     const std::string& path() const { return m_path; }
 
 private:
-    std::vector<uint8_t> m_b;
-    std::string m_path;
+    const uint8_t* m_data;
+    size_t m_size;
+    const std::string& m_path;
     size_t m_pos = 0;
 };
 
-void read_cameras_bin(const std::string& path, ColmapModel& model) {
-    ByteReader r(read_file_bytes(path), path);
+}  // namespace
+
+std::map<int, ColmapCamera> parse_colmap_cameras_bin(const uint8_t* data, size_t size, const std::string& path) {
+    std::map<int, ColmapCamera> cameras;
+    ByteReader r(data, size, path);
     const uint64_t count = r.get<uint64_t>("the camera count");
     r.check_count(count, 4 + 4 + 8 + 8 + 3 * 8, "camera");
     for (uint64_t i = 0; i < count; ++i) {
@@ -125,16 +131,18 @@ void read_cameras_bin(const std::string& path, ColmapModel& model) {
         cam.width = int64_t(w);
         cam.height = int64_t(h);
         for (int k = 0; k < m->num_params; ++k) cam.params.push_back(r.get<double>("camera parameters"));
-        if (!model.cameras.emplace(cam.id, cam).second)
+        if (!cameras.emplace(cam.id, cam).second)
             throw Error(Status::format_error, fmt::format("{}: camera id {} appears twice", path, cam.id));
     }
     if (r.pos() != r.size())
         throw Error(Status::format_error,
                     fmt::format("{}: {} unexpected bytes after the last camera", path, r.size() - r.pos()));
+    return cameras;
 }
 
-void read_images_bin(const std::string& path, ColmapModel& model) {
-    ByteReader r(read_file_bytes(path), path);
+std::vector<ColmapImage> parse_colmap_images_bin(const uint8_t* data, size_t size, const std::string& path) {
+    std::vector<ColmapImage> images;
+    ByteReader r(data, size, path);
     const uint64_t count = r.get<uint64_t>("the image count");
     r.check_count(count, 4 + 7 * 8 + 4 + 1 + 8, "image");
     for (uint64_t i = 0; i < count; ++i) {
@@ -146,22 +154,26 @@ void read_images_bin(const std::string& path, ColmapModel& model) {
         im.name = r.get_cstring("an image name");
         const uint64_t points = r.get<uint64_t>("an image's 2D point count");
         r.skip(points, 8 + 8 + 8, "2D points");
-        model.images.push_back(std::move(im));
+        images.push_back(std::move(im));
     }
     if (r.pos() != r.size())
         throw Error(Status::format_error, fmt::format("{}: {} unexpected bytes after the last image", path, r.size() - r.pos()));
+    return images;
 }
 
-int64_t read_points3d_count_bin(const std::string& path) {
-    ByteReader r(read_file_bytes(path), path);
+int64_t parse_colmap_points3d_bin(const uint8_t* data, size_t size, const std::string& path) {
+    ByteReader r(data, size, path);
     return int64_t(r.get<uint64_t>("the point count"));
 }
 
+namespace {
+
 // ---- text ----
 
+// Lines of a text file held by the caller.
 class TextReader {
 public:
-    TextReader(const std::string& path) : m_path(path), m_text(read_file_text(path)) {}
+    TextReader(const std::string& text, const std::string& path) : m_path(path), m_text(text) {}
 
     // Next line (without '\r\n'); false at the end of the file.
     bool next(std::string& line) {
@@ -190,8 +202,8 @@ public:
     const std::string& path() const { return m_path; }
 
 private:
-    std::string m_path;
-    std::string m_text;
+    const std::string& m_path;
+    const std::string& m_text;
     size_t m_pos = 0;
     int m_line = 0;
 };
@@ -239,8 +251,11 @@ int parse_id(const TextReader& r, std::string_view s, const char* what) {
     return int(v);
 }
 
-void read_cameras_txt(const std::string& path, ColmapModel& model) {
-    TextReader r(path);
+}  // namespace
+
+std::map<int, ColmapCamera> parse_colmap_cameras_txt(const std::string& text, const std::string& path) {
+    std::map<int, ColmapCamera> cameras;
+    TextReader r(text, path);
     std::string line;
     while (r.next_content(line)) {
         const Tokens t = split(line);
@@ -258,12 +273,14 @@ void read_cameras_txt(const std::string& path, ColmapModel& model) {
         if (t.items.size() != size_t(4 + m->num_params))
             r.fail(fmt::format("camera model {} needs {} parameters, found {}", cam.model, m->num_params, t.items.size() - 4));
         for (size_t k = 4; k < t.items.size(); ++k) cam.params.push_back(parse_double(r, t.items[k], "a camera parameter"));
-        if (!model.cameras.emplace(cam.id, cam).second) r.fail(fmt::format("camera id {} appears twice", cam.id));
+        if (!cameras.emplace(cam.id, cam).second) r.fail(fmt::format("camera id {} appears twice", cam.id));
     }
+    return cameras;
 }
 
-void read_images_txt(const std::string& path, ColmapModel& model) {
-    TextReader r(path);
+std::vector<ColmapImage> parse_colmap_images_txt(const std::string& text, const std::string& path) {
+    std::vector<ColmapImage> images;
+    TextReader r(text, path);
     std::string line;
     while (r.next_content(line)) {
         const Tokens t = split(line);
@@ -276,7 +293,7 @@ void read_images_txt(const std::string& path, ColmapModel& model) {
         // The name is the rest of the line, so names with spaces survive.
         im.name = line.substr(t.starts[9]);
         while (!im.name.empty() && (im.name.back() == ' ' || im.name.back() == '\t')) im.name.pop_back();
-        model.images.push_back(std::move(im));
+        images.push_back(std::move(im));
         // The 2D-point line follows unconditionally (it may be empty); its content is not needed.
         std::string points;
         if (r.next(points)) {
@@ -284,15 +301,18 @@ void read_images_txt(const std::string& path, ColmapModel& model) {
             if (p.items.size() % 3 != 0) r.fail("the 2D point line must hold X Y POINT3D_ID triples");
         }
     }
+    return images;
 }
 
-int64_t read_points3d_count_txt(const std::string& path) {
-    TextReader r(path);
+int64_t parse_colmap_points3d_txt(const std::string& text, const std::string& path) {
+    TextReader r(text, path);
     std::string line;
     int64_t n = 0;
     while (r.next_content(line)) ++n;
     return n;
 }
+
+namespace {
 
 // Rotation matrix (row-major) of a unit quaternion (w, x, y, z).
 std::array<double, 9> quat_to_matrix(double w, double x, double y, double z) {
@@ -350,15 +370,21 @@ ColmapModel read_colmap_model(const std::string& folder) {
     ColmapModel model;
     model.folder = folder;
     const fs::path d(folder);
+    // Each file is read whole, then parsed in memory.
+    const auto binary = [](const fs::path& p, auto parse) {
+        const std::vector<uint8_t> bytes = read_file_bytes(p.string());
+        return parse(bytes.data(), bytes.size(), p.string());
+    };
+    const auto text = [](const fs::path& p, auto parse) { return parse(read_file_text(p.string()), p.string()); };
     if (is_file(d / "cameras.bin") && is_file(d / "images.bin")) {
         model.binary = true;
-        read_cameras_bin((d / "cameras.bin").string(), model);
-        read_images_bin((d / "images.bin").string(), model);
-        if (is_file(d / "points3D.bin")) model.num_points3D = read_points3d_count_bin((d / "points3D.bin").string());
+        model.cameras = binary(d / "cameras.bin", parse_colmap_cameras_bin);
+        model.images = binary(d / "images.bin", parse_colmap_images_bin);
+        if (is_file(d / "points3D.bin")) model.num_points3D = binary(d / "points3D.bin", parse_colmap_points3d_bin);
     } else if (is_file(d / "cameras.txt") && is_file(d / "images.txt")) {
-        read_cameras_txt((d / "cameras.txt").string(), model);
-        read_images_txt((d / "images.txt").string(), model);
-        if (is_file(d / "points3D.txt")) model.num_points3D = read_points3d_count_txt((d / "points3D.txt").string());
+        model.cameras = text(d / "cameras.txt", parse_colmap_cameras_txt);
+        model.images = text(d / "images.txt", parse_colmap_images_txt);
+        if (is_file(d / "points3D.txt")) model.num_points3D = text(d / "points3D.txt", parse_colmap_points3d_txt);
     } else {
         throw Error(Status::io_error,
                     fmt::format("{}: no COLMAP model here (needs cameras.bin + images.bin or cameras.txt + images.txt)", folder));

@@ -6,9 +6,11 @@
 #include <stb_image.h>
 #include <stb_image_write.h>
 
+#include <IexBaseExc.h>
 #include <ImfChannelList.h>
 #include <ImfFrameBuffer.h>
 #include <ImfHeader.h>
+#include <ImfIO.h>
 #include <ImfInputFile.h>
 #include <ImfOutputFile.h>
 
@@ -28,22 +30,22 @@ namespace {
 
 enum class FileKind { png, jpeg, exr, unknown };
 
-FileKind sniff(const std::vector<uint8_t>& b) {
+FileKind sniff(const uint8_t* b, size_t n) {
     // Decide by content, never by extension: stb would otherwise take random bytes for a TGA.
-    if (b.size() >= 8 && std::memcmp(b.data(), "\x89PNG\r\n\x1a\n", 8) == 0) return FileKind::png;
-    if (b.size() >= 3 && b[0] == 0xFF && b[1] == 0xD8 && b[2] == 0xFF) return FileKind::jpeg;
-    if (b.size() >= 4 && b[0] == 0x76 && b[1] == 0x2F && b[2] == 0x31 && b[3] == 0x01) return FileKind::exr;
+    if (n >= 8 && std::memcmp(b, "\x89PNG\r\n\x1a\n", 8) == 0) return FileKind::png;
+    if (n >= 3 && b[0] == 0xFF && b[1] == 0xD8 && b[2] == 0xFF) return FileKind::jpeg;
+    if (n >= 4 && b[0] == 0x76 && b[1] == 0x2F && b[2] == 0x31 && b[3] == 0x01) return FileKind::exr;
     return FileKind::unknown;
 }
 
-std::vector<uint8_t> read_image_bytes(const std::string& path, FileKind& kind) {
-    std::vector<uint8_t> bytes = read_file_bytes(path);
-    if (bytes.empty()) throw Error(Status::format_error, fmt::format("{}: empty file, not an image", path));
-    if (bytes.size() > size_t(INT_MAX)) throw Error(Status::unsupported, fmt::format("{}: image file larger than 2 GiB", path));
-    kind = sniff(bytes);
+// Checks the bytes of an encoded image and tells which decoder takes them.
+FileKind check_image_bytes(const uint8_t* data, size_t size, const std::string& source) {
+    if (size == 0) throw Error(Status::format_error, fmt::format("{}: empty file, not an image", source));
+    if (size > size_t(INT_MAX)) throw Error(Status::unsupported, fmt::format("{}: image file larger than 2 GiB", source));
+    const FileKind kind = sniff(data, size);
     if (kind == FileKind::unknown)
-        throw Error(Status::format_error, fmt::format("{}: not a PNG, JPEG or EXR image (unrecognized file signature)", path));
-    return bytes;
+        throw Error(Status::format_error, fmt::format("{}: not a PNG, JPEG or EXR image (unrecognized file signature)", source));
+    return kind;
 }
 
 struct StbFree {
@@ -57,10 +59,9 @@ std::string stb_reason() {
 
 // Decodes PNG/JPEG; `sixteen` tells whether the samples are 16-bit (only 16-bit PNGs).
 template <class Fn>
-void decode_stb(const std::string& path, const std::vector<uint8_t>& bytes, Fn&& on_pixels) {
+void decode_stb(const std::string& path, const uint8_t* buf, size_t size, Fn&& on_pixels) {
     int w = 0, h = 0, c = 0;
-    const auto* buf = bytes.data();
-    const int len = int(bytes.size());
+    const int len = int(size);  // check_image_bytes bounds it by INT_MAX
     if (!stbi_info_from_memory(buf, len, &w, &h, &c))
         throw Error(Status::format_error, fmt::format("{}: cannot decode image: {}", path, stb_reason()));
     if (w <= 0 || h <= 0 || c < 1 || c > 4)
@@ -113,9 +114,33 @@ std::vector<std::string> exr_channel_order(const Imf::ChannelList& list) {
     return names;
 }
 
-ImageF read_exr(const std::string& path) {
+// An OpenEXR input stream over bytes already in memory, so the file is read once and a
+// decoder can be fed a buffer (the fuzz targets do).
+class MemoryIStream : public Imf::IStream {
+public:
+    MemoryIStream(const uint8_t* data, size_t size, const std::string& source)
+        : Imf::IStream(source.c_str()), m_data(data), m_size(size) {}
+
+    bool read(char c[], int n) override {
+        if (n < 0 || m_pos > m_size || size_t(n) > m_size - m_pos)
+            throw Iex::InputExc("unexpected end of file");  // the exception OpenEXR's own streams throw
+        std::memcpy(c, m_data + m_pos, size_t(n));
+        m_pos += size_t(n);
+        return m_pos < m_size;
+    }
+    uint64_t tellg() override { return m_pos; }
+    void seekg(uint64_t pos) override { m_pos = pos; }  // read() checks the position
+
+private:
+    const uint8_t* m_data;
+    size_t m_size;
+    uint64_t m_pos = 0;
+};
+
+ImageF decode_exr(const uint8_t* data, size_t size, const std::string& path) {
     try {
-        Imf::InputFile file(path.c_str());
+        MemoryIStream stream(data, size, path);
+        Imf::InputFile file(stream);
         const Imath::Box2i dw = file.header().dataWindow();
         const int64_t w = int64_t(dw.max.x) - dw.min.x + 1, h = int64_t(dw.max.y) - dw.min.y + 1;
         if (w <= 0 || h <= 0 || w > 65535 || h > 65535)
@@ -147,13 +172,12 @@ void check_image(const std::string& path, int w, int h, int c, size_t size, cons
 
 }  // namespace
 
-Image8 read_image8(const std::string& path) {
-    FileKind kind{};
-    const auto bytes = read_image_bytes(path, kind);
+Image8 decode_image8(const uint8_t* data, size_t size, const std::string& source) {
+    const FileKind kind = check_image_bytes(data, size, source);
     if (kind == FileKind::exr)
-        throw Error(Status::unsupported, fmt::format("{}: EXR holds float data; read it with read_image_float", path));
+        throw Error(Status::unsupported, fmt::format("{}: EXR holds float data; read it with read_image_float", source));
     Image8 img;
-    decode_stb(path, bytes, [&](int w, int h, int c, const uint8_t* p8, const uint16_t* p16) {
+    decode_stb(source, data, size, [&](int w, int h, int c, const uint8_t* p8, const uint16_t* p16) {
         img = Image8(w, h, c);
         const size_t n = img.data.size();
         if (p8) {
@@ -166,12 +190,11 @@ Image8 read_image8(const std::string& path) {
     return img;
 }
 
-ImageF read_image_float(const std::string& path) {
-    FileKind kind{};
-    const auto bytes = read_image_bytes(path, kind);
-    if (kind == FileKind::exr) return read_exr(path);
+ImageF decode_image_float(const uint8_t* data, size_t size, const std::string& source) {
+    const FileKind kind = check_image_bytes(data, size, source);
+    if (kind == FileKind::exr) return decode_exr(data, size, source);
     ImageF img;
-    decode_stb(path, bytes, [&](int w, int h, int c, const uint8_t* p8, const uint16_t* p16) {
+    decode_stb(source, data, size, [&](int w, int h, int c, const uint8_t* p8, const uint16_t* p16) {
         img = ImageF(w, h, c);
         const size_t n = img.data.size();
         if (p8) {
@@ -181,6 +204,16 @@ ImageF read_image_float(const std::string& path) {
         }
     });
     return img;
+}
+
+Image8 read_image8(const std::string& path) {
+    const std::vector<uint8_t> bytes = read_file_bytes(path);
+    return decode_image8(bytes.data(), bytes.size(), path);
+}
+
+ImageF read_image_float(const std::string& path) {
+    const std::vector<uint8_t> bytes = read_file_bytes(path);
+    return decode_image_float(bytes.data(), bytes.size(), path);
 }
 
 void write_png(const std::string& path, const Image8& image) {

@@ -243,45 +243,49 @@ size_t NpyArray::item_size() const {
 
 NpyArray read_npy(const std::string& path) {
     const std::vector<uint8_t> bytes = read_file_bytes(path);
+    return parse_npy(bytes.data(), bytes.size(), path);
+}
+
+NpyArray parse_npy(const uint8_t* data, size_t size, const std::string& source) {
     NpyArray a;
-    a.source = path;
-    if (bytes.empty()) throw Error(Status::format_error, fmt::format("{}: empty file, not a .npy array", path));
-    if (bytes.size() < kMagicLen + 2 || std::memcmp(bytes.data(), kMagic, kMagicLen) != 0)
-        throw Error(Status::format_error, fmt::format("{}: not a .npy file (bad magic)", path));
-    const int major = bytes[6], minor = bytes[7];
+    a.source = source;
+    if (size == 0) throw Error(Status::format_error, fmt::format("{}: empty file, not a .npy array", source));
+    if (size < kMagicLen + 2 || std::memcmp(data, kMagic, kMagicLen) != 0)
+        throw Error(Status::format_error, fmt::format("{}: not a .npy file (bad magic)", source));
+    const int major = data[6], minor = data[7];
     size_t len_bytes = 0;
     if (major == 1) len_bytes = 2;
     else if (major == 2 || major == 3) len_bytes = 4;
-    else throw Error(Status::unsupported, fmt::format("{}: unsupported npy format version {}.{}", path, major, minor));
+    else throw Error(Status::unsupported, fmt::format("{}: unsupported npy format version {}.{}", source, major, minor));
     const size_t pre = kMagicLen + 2 + len_bytes;
-    if (bytes.size() < pre) throw Error(Status::format_error, fmt::format("{}: truncated npy header", path));
-    const size_t header_len = read_le(bytes.data() + kMagicLen + 2, int(len_bytes));
-    if (header_len > bytes.size() - pre)
+    if (size < pre) throw Error(Status::format_error, fmt::format("{}: truncated npy header", source));
+    const size_t header_len = read_le(data + kMagicLen + 2, int(len_bytes));
+    if (header_len > size - pre)
         throw Error(Status::format_error,
-                    fmt::format("{}: npy header claims {} bytes but the file has only {} after the preamble", path,
-                                header_len, bytes.size() - pre));
-    const std::string header(reinterpret_cast<const char*>(bytes.data() + pre), header_len);
+                    fmt::format("{}: npy header claims {} bytes but the file has only {} after the preamble", source,
+                                header_len, size - pre));
+    const std::string header(reinterpret_cast<const char*>(data + pre), header_len);
 
-    HeaderParser parser(header, path);
+    HeaderParser parser(header, source);
     bool have_descr = false, have_order = false, have_shape = false;
     for (const auto& [key, value] : parser.parse_dict()) {
         if (key == "descr") {
             if (value.kind != PyValue::string)
-                throw Error(Status::unsupported, fmt::format("{}: structured npy dtypes are not supported", path));
+                throw Error(Status::unsupported, fmt::format("{}: structured npy dtypes are not supported", source));
             a.dtype = normalize_dtype(value.str);
             have_descr = true;
         } else if (key == "fortran_order") {
             if (value.kind != PyValue::boolean)
-                throw Error(Status::format_error, fmt::format("{}: npy 'fortran_order' is not True/False", path));
+                throw Error(Status::format_error, fmt::format("{}: npy 'fortran_order' is not True/False", source));
             if (value.b)
-                throw Error(Status::unsupported, fmt::format("{}: Fortran-order npy arrays are not supported", path));
+                throw Error(Status::unsupported, fmt::format("{}: Fortran-order npy arrays are not supported", source));
             have_order = true;
         } else if (key == "shape") {
             if (value.kind != PyValue::tuple)
-                throw Error(Status::format_error, fmt::format("{}: npy 'shape' is not a tuple", path));
+                throw Error(Status::format_error, fmt::format("{}: npy 'shape' is not a tuple", source));
             for (const auto& item : value.items) {
                 if (item.kind != PyValue::integer)
-                    throw Error(Status::format_error, fmt::format("{}: npy 'shape' holds a non-integer", path));
+                    throw Error(Status::format_error, fmt::format("{}: npy 'shape' holds a non-integer", source));
                 a.shape.push_back(item.i);
             }
             have_shape = true;
@@ -289,26 +293,26 @@ NpyArray read_npy(const std::string& path) {
     }
     if (!have_descr || !have_order || !have_shape)
         throw Error(Status::format_error,
-                    fmt::format("{}: npy header lacks {}", path, !have_descr ? "'descr'" : !have_order ? "'fortran_order'" : "'shape'"));
+                    fmt::format("{}: npy header lacks {}", source, !have_descr ? "'descr'" : !have_order ? "'fortran_order'" : "'shape'"));
     if (a.dtype.size() == 3 && a.dtype[0] == '>')
-        throw Error(Status::unsupported, fmt::format("{}: big-endian npy dtype '{}' is not supported", path, a.dtype));
+        throw Error(Status::unsupported, fmt::format("{}: big-endian npy dtype '{}' is not supported", source, a.dtype));
     const DtypeInfo* d = find_dtype(a.dtype);
-    if (!d) throw Error(Status::unsupported, fmt::format("{}: unsupported npy dtype '{}'", path, a.dtype));
+    if (!d) throw Error(Status::unsupported, fmt::format("{}: unsupported npy dtype '{}'", source, a.dtype));
 
     // Element count with overflow checks: a lying shape must not wrap around to a small size.
     size_t count = 1;
     for (int64_t s : a.shape) {
-        if (s < 0) throw Error(Status::format_error, fmt::format("{}: negative npy dimension {}", path, s));
+        if (s < 0) throw Error(Status::format_error, fmt::format("{}: negative npy dimension {}", source, s));
         if (s != 0 && count > std::numeric_limits<size_t>::max() / size_t(s) / d->size)
-            throw Error(Status::format_error, fmt::format("{}: npy shape is too large", path));
+            throw Error(Status::format_error, fmt::format("{}: npy shape is too large", source));
         count *= size_t(s);
     }
     const size_t data_bytes = count * d->size;
-    const size_t available = bytes.size() - pre - header_len;
+    const size_t available = size - pre - header_len;
     if (available < data_bytes)
         throw Error(Status::format_error,
-                    fmt::format("{}: truncated npy data: shape needs {} bytes, file has {}", path, data_bytes, available));
-    a.bytes.assign(bytes.begin() + std::ptrdiff_t(pre + header_len), bytes.begin() + std::ptrdiff_t(pre + header_len + data_bytes));
+                    fmt::format("{}: truncated npy data: shape needs {} bytes, file has {}", source, data_bytes, available));
+    a.bytes.assign(data + pre + header_len, data + pre + header_len + data_bytes);
     return a;
 }
 

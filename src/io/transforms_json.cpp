@@ -26,25 +26,22 @@ bool is_file(const fs::path& p) {
     return fs::is_regular_file(p, ec);
 }
 
-// One frame as parsed, before its image is read.
+// One frame as parsed, with its image found on disk.
 struct FrameSpec {
-    std::string json_path;
-    size_t index = 0;         // position in the file's "frames"
-    std::string file_path;    // as written
-    std::string image_path;   // resolved on disk
-    std::string what;         // "<json>: frame <i> (<file_path>)" for messages
-    Camera pose;              // rotation/position only
-    // Intrinsics as written; empty / 0 when the file leaves them to the image.
-    std::optional<double> fl_x, fl_y, angle_x, angle_y, cx, cy;
-    int width = 0, height = 0;
-    Distortion distortion;
+    TransformsFrame frame;
+    std::string image_path;  // resolved on disk
+    std::string what;        // "<json>: frame <i> (<file_path>)" for messages
 };
 
+// One file's frames with their images.
 struct FileSpec {
+    TransformsFile file;
     std::vector<FrameSpec> frames;
-    bool nerf_synthetic = false;  // camera_angle_x and no fl_x
-    std::optional<SceneBounds> bounds;  // langsvr's "langsvr_bounds": a bounded scene with this box
 };
+
+std::string frame_what(const std::string& json_path, size_t index, const std::string& file_path) {
+    return fmt::format("{}: frame {} ({})", json_path, index, file_path);
+}
 
 std::optional<double> number(const json& obj, const char* key, const std::string& what) {
     if (!obj.is_object()) return std::nullopt;
@@ -82,8 +79,7 @@ std::string resolve_image(const fs::path& base, const std::string& file_path, co
                 fmt::format("{}: image file not found: {} (also tried .png, .jpg, .jpeg, .PNG, .JPG, .JPEG)", what, p.string()));
 }
 
-FileSpec parse_file(const std::string& json_path) {
-    const std::string text = read_file_text(json_path);
+TransformsFile parse_json(const std::string& text, const std::string& json_path) {
     json doc;
     try {
         doc = json::parse(text);
@@ -96,7 +92,7 @@ FileSpec parse_file(const std::string& json_path) {
         throw Error(Status::format_error, fmt::format("{}: missing 'frames' array", json_path));
     if (frames_it->empty()) throw Error(Status::format_error, fmt::format("{}: 'frames' is empty", json_path));
 
-    FileSpec spec;
+    TransformsFile spec;
     spec.nerf_synthetic = number(doc, "camera_angle_x", json_path).has_value() && !number(doc, "fl_x", json_path).has_value();
     if (const auto b = doc.find("langsvr_bounds"); b != doc.end()) {
         // Written by write_synth_dataset: a bounded scene (no background shells) in this cube.
@@ -114,7 +110,6 @@ FileSpec parse_file(const std::string& json_path) {
             throw Error(Status::format_error, fmt::format("{}: centre and radius must be finite, radius positive", what));
         spec.bounds = sb;
     }
-    const fs::path base = fs::path(json_path).parent_path();
     if (doc.contains("is_fisheye") && doc["is_fisheye"].is_boolean() && doc["is_fisheye"].get<bool>())
         throw Error(Status::unsupported, fmt::format("{}: fisheye cameras are not supported", json_path));
     if (doc.contains("camera_model") && doc["camera_model"].is_string()) {
@@ -125,20 +120,19 @@ FileSpec parse_file(const std::string& json_path) {
 
     for (size_t i = 0; i < frames_it->size(); ++i) {
         const json& f = (*frames_it)[i];
-        FrameSpec fr;
-        fr.json_path = json_path;
+        TransformsFrame fr;
         fr.index = i;
-        const std::string frame_what = fmt::format("{}: frame {}", json_path, i);
-        if (!f.is_object()) throw Error(Status::format_error, fmt::format("{}: not a JSON object", frame_what));
+        const std::string index_what = fmt::format("{}: frame {}", json_path, i);
+        if (!f.is_object()) throw Error(Status::format_error, fmt::format("{}: not a JSON object", index_what));
         const auto fp = f.find("file_path");
         if (fp == f.end() || !fp->is_string() || fp->get<std::string>().empty())
-            throw Error(Status::format_error, fmt::format("{}: missing 'file_path'", frame_what));
+            throw Error(Status::format_error, fmt::format("{}: missing 'file_path'", index_what));
         fr.file_path = fp->get<std::string>();
-        fr.what = fmt::format("{}: frame {} ({})", json_path, i, fr.file_path);
+        const std::string what = frame_what(json_path, i, fr.file_path);
 
         // Pose: 4x4 (or 3x4) camera-to-world in OpenGL axes (x right, y up, z backward).
         const auto tm = f.find("transform_matrix");
-        if (tm == f.end()) throw Error(Status::format_error, fmt::format("{}: missing 'transform_matrix'", fr.what));
+        if (tm == f.end()) throw Error(Status::format_error, fmt::format("{}: missing 'transform_matrix'", what));
         double m[3][4];
         bool ok = tm->is_array() && (tm->size() == 4 || tm->size() == 3);
         for (size_t r = 0; ok && r < 3; ++r) {
@@ -149,7 +143,7 @@ FileSpec parse_file(const std::string& json_path) {
                 if (ok) m[r][c] = row[c].get<double>();
             }
         }
-        if (!ok) throw Error(Status::format_error, fmt::format("{}: 'transform_matrix' must be a 4x4 array of numbers", fr.what));
+        if (!ok) throw Error(Status::format_error, fmt::format("{}: 'transform_matrix' must be a 4x4 array of numbers", what));
         // OpenCV axes (y down, z forward): negate the camera y and z columns.
         for (int r = 0; r < 3; ++r) {
             fr.pose.rotation[size_t(r * 3 + 0)] = m[r][0];
@@ -161,67 +155,84 @@ FileSpec parse_file(const std::string& json_path) {
         Camera probe = fr.pose;
         probe.width = probe.height = 1;
         probe.fx = probe.fy = 1;
-        validate_camera(probe, fr.what);
+        validate_camera(probe, what);
 
-        fr.fl_x = lookup(f, doc, "fl_x", fr.what, json_path);
-        fr.fl_y = lookup(f, doc, "fl_y", fr.what, json_path);
-        fr.angle_x = lookup(f, doc, "camera_angle_x", fr.what, json_path);
-        fr.angle_y = lookup(f, doc, "camera_angle_y", fr.what, json_path);
+        fr.fl_x = lookup(f, doc, "fl_x", what, json_path);
+        fr.fl_y = lookup(f, doc, "fl_y", what, json_path);
+        fr.camera_angle_x = lookup(f, doc, "camera_angle_x", what, json_path);
+        fr.camera_angle_y = lookup(f, doc, "camera_angle_y", what, json_path);
         // A frame's own focal of either kind wins over the file's.
-        if (number(f, "camera_angle_x", fr.what) && !number(f, "fl_x", fr.what)) fr.fl_x.reset();
-        if (number(f, "camera_angle_y", fr.what) && !number(f, "fl_y", fr.what)) fr.fl_y.reset();
-        if (!fr.fl_x && !fr.angle_x)
-            throw Error(Status::format_error, fmt::format("{}: no focal length ('fl_x' or 'camera_angle_x')", fr.what));
-        for (const auto& v : {fr.fl_x, fr.fl_y, fr.angle_x, fr.angle_y})
+        if (number(f, "camera_angle_x", what) && !number(f, "fl_x", what)) fr.fl_x.reset();
+        if (number(f, "camera_angle_y", what) && !number(f, "fl_y", what)) fr.fl_y.reset();
+        if (!fr.fl_x && !fr.camera_angle_x)
+            throw Error(Status::format_error, fmt::format("{}: no focal length ('fl_x' or 'camera_angle_x')", what));
+        for (const auto& v : {fr.fl_x, fr.fl_y, fr.camera_angle_x, fr.camera_angle_y})
             if (v && !(std::isfinite(*v) && *v > 0))
-                throw Error(Status::format_error, fmt::format("{}: focal length / field of view must be positive and finite", fr.what));
-        for (const auto& v : {fr.angle_x, fr.angle_y})
-            if (v && *v >= std::numbers::pi) throw Error(Status::format_error, fmt::format("{}: field of view must be below pi", fr.what));
-        fr.cx = lookup(f, doc, "cx", fr.what, json_path);
-        fr.cy = lookup(f, doc, "cy", fr.what, json_path);
-        fr.width = image_dimension(lookup(f, doc, "w", fr.what, json_path), "w", fr.what);
-        fr.height = image_dimension(lookup(f, doc, "h", fr.what, json_path), "h", fr.what);
-        fr.distortion.k1 = lookup(f, doc, "k1", fr.what, json_path).value_or(0.0);
-        fr.distortion.k2 = lookup(f, doc, "k2", fr.what, json_path).value_or(0.0);
-        fr.distortion.k3 = lookup(f, doc, "k3", fr.what, json_path).value_or(0.0);
-        fr.distortion.p1 = lookup(f, doc, "p1", fr.what, json_path).value_or(0.0);
-        fr.distortion.p2 = lookup(f, doc, "p2", fr.what, json_path).value_or(0.0);
+                throw Error(Status::format_error, fmt::format("{}: focal length / field of view must be positive and finite", what));
+        for (const auto& v : {fr.camera_angle_x, fr.camera_angle_y})
+            if (v && *v >= std::numbers::pi) throw Error(Status::format_error, fmt::format("{}: field of view must be below pi", what));
+        fr.cx = lookup(f, doc, "cx", what, json_path);
+        fr.cy = lookup(f, doc, "cy", what, json_path);
+        fr.width = image_dimension(lookup(f, doc, "w", what, json_path), "w", what);
+        fr.height = image_dimension(lookup(f, doc, "h", what, json_path), "h", what);
+        fr.distortion.k1 = lookup(f, doc, "k1", what, json_path).value_or(0.0);
+        fr.distortion.k2 = lookup(f, doc, "k2", what, json_path).value_or(0.0);
+        fr.distortion.k3 = lookup(f, doc, "k3", what, json_path).value_or(0.0);
+        fr.distortion.p1 = lookup(f, doc, "p1", what, json_path).value_or(0.0);
+        fr.distortion.p2 = lookup(f, doc, "p2", what, json_path).value_or(0.0);
         for (double v : {fr.distortion.k1, fr.distortion.k2, fr.distortion.k3, fr.distortion.p1, fr.distortion.p2})
-            if (!std::isfinite(v)) throw Error(Status::format_error, fmt::format("{}: distortion coefficients must be finite", fr.what));
-        fr.image_path = resolve_image(base, fr.file_path, fr.what);
+            if (!std::isfinite(v)) throw Error(Status::format_error, fmt::format("{}: distortion coefficients must be finite", what));
         spec.frames.push_back(std::move(fr));
     }
     std::stable_sort(spec.frames.begin(), spec.frames.end(),
-                     [](const FrameSpec& a, const FrameSpec& b) { return natural_less(a.file_path, b.file_path); });
+                     [](const TransformsFrame& a, const TransformsFrame& b) { return natural_less(a.file_path, b.file_path); });
     return spec;
 }
 
-View load_frame(const FrameSpec& fr, const DatasetOptions& options, float background, bool& had_alpha) {
+// Parses a file and finds each frame's image beside it.
+FileSpec parse_file(const std::string& json_path) {
+    FileSpec spec;
+    spec.file = parse_transforms_json(read_file_text(json_path), json_path);
+    const fs::path base = fs::path(json_path).parent_path();
+    for (const TransformsFrame& f : spec.file.frames) {
+        FrameSpec fr;
+        fr.frame = f;
+        fr.what = frame_what(json_path, f.index, f.file_path);
+        fr.image_path = resolve_image(base, f.file_path, fr.what);
+        spec.frames.push_back(std::move(fr));
+    }
+    return spec;
+}
+
+View load_frame(const FrameSpec& spec, const DatasetOptions& options, float background, bool& had_alpha) {
+    const TransformsFrame& fr = spec.frame;
     Image8 image;
     try {
-        image = read_image8(fr.image_path);
+        image = read_image8(spec.image_path);
     } catch (const Error& e) {
-        throw Error(e.status(), fmt::format("{}: {}", fr.what, e.what()));
+        throw Error(e.status(), fmt::format("{}: {}", spec.what, e.what()));
     }
     if ((fr.width && image.width != fr.width) || (fr.height && image.height != fr.height))
-        throw Error(Status::format_error, fmt::format("{}: image {} is {}x{} but the file says {}x{}", fr.what, fr.image_path,
+        throw Error(Status::format_error, fmt::format("{}: image {} is {}x{} but the file says {}x{}", spec.what, spec.image_path,
                                                       image.width, image.height, fr.width ? fr.width : image.width,
                                                       fr.height ? fr.height : image.height));
     Camera cam = fr.pose;
     cam.width = image.width;
     cam.height = image.height;
-    cam.fx = fr.fl_x ? *fr.fl_x : 0.5 * cam.width / std::tan(0.5 * *fr.angle_x);
+    cam.fx = fr.fl_x ? *fr.fl_x : 0.5 * cam.width / std::tan(0.5 * *fr.camera_angle_x);
     if (fr.fl_y) cam.fy = *fr.fl_y;
-    else if (fr.angle_y) cam.fy = 0.5 * cam.height / std::tan(0.5 * *fr.angle_y);
+    else if (fr.camera_angle_y) cam.fy = 0.5 * cam.height / std::tan(0.5 * *fr.camera_angle_y);
     else cam.fy = cam.fx;
     cam.cx = fr.cx.value_or(0.5 * cam.width);
     cam.cy = fr.cy.value_or(0.5 * cam.height);
-    validate_camera(cam, fr.what);
+    validate_camera(cam, spec.what);
     return make_view(fs::path(fr.file_path).stem().string(), std::move(image), cam, fr.distortion, options, background,
                      had_alpha);
 }
 
 }  // namespace
+
+TransformsFile parse_transforms_json(const std::string& text, const std::string& source) { return parse_json(text, source); }
 
 bool has_transforms_json(const std::string& folder) {
     return is_file(fs::path(folder) / "transforms.json") || is_file(fs::path(folder) / "transforms_train.json");
@@ -278,10 +289,10 @@ Dataset load_transforms_dataset(const std::string& path, const DatasetOptions& o
                        std::make_move_iterator(views.end()));
     }
     if (std::any_of(alpha.begin(), alpha.end(), [](char a) { return a != 0; })) ds.background = background;
-    if (train.bounds) {
+    if (train.file.bounds) {
         ds.unbounded = false;
-        ds.bounds = *train.bounds;
-    } else if (train.nerf_synthetic) {
+        ds.bounds = *train.file.bounds;
+    } else if (train.file.nerf_synthetic) {
         ds.unbounded = false;
         ds.bounds.center = {0, 0, 0};
         ds.bounds.radius = 1.5;

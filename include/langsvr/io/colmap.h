@@ -4,6 +4,7 @@
 #pragma once
 
 #include <array>
+#include <cstddef>
 #include <cstdint>
 #include <map>
 #include <string>
@@ -51,6 +52,18 @@ std::string find_colmap_model(const std::string& root);
 /// kinds are complete). Error(format_error) naming the file (and line, for text) if malformed
 /// or truncated; Error(unsupported) for camera model ids COLMAP does not define.
 ColmapModel read_colmap_model(const std::string& folder);
+
+/// The single model files, parsed from memory; `source` names the file in messages. Errors as
+/// for read_colmap_model, which reads its files through these. Counts in binary files are
+/// checked against the bytes that remain before anything is reserved.
+std::map<int, ColmapCamera> parse_colmap_cameras_txt(const std::string& text, const std::string& source);
+std::vector<ColmapImage> parse_colmap_images_txt(const std::string& text, const std::string& source);
+/// The number of points (content lines) of a points3D.txt.
+int64_t parse_colmap_points3d_txt(const std::string& text, const std::string& source);
+std::map<int, ColmapCamera> parse_colmap_cameras_bin(const uint8_t* data, size_t size, const std::string& source);
+std::vector<ColmapImage> parse_colmap_images_bin(const uint8_t* data, size_t size, const std::string& source);
+/// The point count stored at the start of a points3D.bin.
+int64_t parse_colmap_points3d_bin(const uint8_t* data, size_t size, const std::string& source);
 
 /// The ideal pinhole and distortion of a COLMAP camera. Supported: SIMPLE_PINHOLE, PINHOLE,
 /// SIMPLE_RADIAL, RADIAL, OPENCV; others give Error(unsupported) naming `what` and the model.

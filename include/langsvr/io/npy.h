@@ -3,6 +3,7 @@
 /// @brief NumPy .npy arrays (format versions 1.0, 2.0 and 3.0, C order, little-endian).
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -24,6 +25,10 @@ struct NpyArray {
 /// Reads a .npy file. Error(io_error) if unreadable, Error(format_error) if malformed or
 /// truncated, Error(unsupported) for Fortran order, big-endian or non-numeric dtypes.
 NpyArray read_npy(const std::string& path);
+/// Parses a .npy file held in memory (`size` bytes at `data`); `source` names it in messages and
+/// becomes NpyArray::source. Errors as for read_npy; every size in the header is checked against
+/// `size` before anything is allocated.
+NpyArray parse_npy(const uint8_t* data, size_t size, const std::string& source);
 /// Any numeric dtype converted to float (half and double included).
 std::vector<float> npy_as_float(const NpyArray& array);
 /// Integer or bool dtypes converted to int32; Error(format_error) if a value does not fit,

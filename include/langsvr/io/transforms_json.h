@@ -3,7 +3,10 @@
 /// @brief NeRF-synthetic (Blender) and instant-ngp `transforms*.json` datasets.
 #pragma once
 
+#include <cstddef>
+#include <optional>
 #include <string>
+#include <vector>
 
 #include "langsvr/dataset.h"
 #include "langsvr/io/loading.h"
@@ -27,5 +30,31 @@ bool has_transforms_json(const std::string& folder);
 /// bounds_from_cameras. Throws Error naming the file (and frame) and the problem.
 Dataset load_transforms_dataset(const std::string& path, const DatasetOptions& options = {},
                                 const LoadProgress& progress = {});
+
+/// One frame of a transforms*.json file as written, before its image is read.
+struct TransformsFrame {
+    size_t index = 0;       ///< position in the file's "frames"
+    std::string file_path;  ///< as written (relative to the file's folder, maybe without extension)
+    Camera pose;            ///< rotation and position only, converted to OpenCV axes; intrinsics unset
+    /// Intrinsics, the frame's value over the file's (a frame's own camera_angle_x also drops the
+    /// file's fl_x; fl_x wins where both remain); empty where the file leaves them to the image.
+    std::optional<double> fl_x, fl_y, camera_angle_x, camera_angle_y, cx, cy;
+    int width = 0, height = 0;  ///< 0 where the file gives no w / h
+    Distortion distortion;
+};
+
+/// What a transforms*.json file says, without reading any image.
+struct TransformsFile {
+    std::vector<TransformsFrame> frames;  ///< at least one, in natural file_path order
+    bool nerf_synthetic = false;          ///< camera_angle_x and no fl_x at the top level
+    std::optional<SceneBounds> bounds;    ///< langsvr's "langsvr_bounds": a bounded scene in this cube
+};
+
+/// Parses the JSON text of a transforms*.json file; `source` names it in messages. Checks
+/// everything load_transforms_dataset checks before it reads images: the JSON, the frames,
+/// poses, focal lengths, fields of view, sizes and distortion. Throws Error(format_error), or
+/// Error(unsupported) for fisheye and equirectangular cameras, naming the file (and frame).
+/// load_transforms_dataset reads its files through this.
+TransformsFile parse_transforms_json(const std::string& text, const std::string& source);
 
 }  // namespace langsvr

@@ -304,3 +304,36 @@ TEST_CASE("randomly corrupted cameras.bin / images.bin give success or Error") {
         write_file((model / file).string(), bytes);
     }
 }
+
+TEST_CASE("COLMAP in-memory parsers: each file kind from a buffer, errors naming the source") {
+    const std::vector<TestColmapCamera> cams = {{3, 1, "PINHOLE", 40, 30, {25.0, 26.0, 20.0, 15.0}},
+                                                {5, 0, "SIMPLE_PINHOLE", 20, 10, {9.0, 10.0, 5.0}}};
+    std::vector<TestColmapImage> images(2);
+    images[0] = {7, {1, 0, 0, 0}, {0.5, 0, 2}, 3, "a b.png", 2};
+    images[1] = {8, {0, 1, 0, 0}, {0, 0, 1}, 5, "sub/c.jpg", 0};
+
+    const std::string cb = colmap_cameras_bin(cams), ib = colmap_images_bin(images);
+    const auto* cp = reinterpret_cast<const uint8_t*>(cb.data());
+    const auto* ip = reinterpret_cast<const uint8_t*>(ib.data());
+    const auto cameras = parse_colmap_cameras_bin(cp, cb.size(), "mem/cameras.bin");
+    REQUIRE(cameras.size() == 2);
+    CHECK(cameras.at(3).model == "PINHOLE");
+    CHECK(cameras.at(5).params == std::vector<double>{9.0, 10.0, 5.0});
+    const auto parsed = parse_colmap_images_bin(ip, ib.size(), "mem/images.bin");
+    REQUIRE(parsed.size() == 2);
+    CHECK(parsed[0].name == "a b.png");
+    CHECK(parsed[1].camera_id == 5);
+    LANGSVR_CHECK_ERROR_CONTAINS(parse_colmap_cameras_bin(cp, cb.size() - 1, "mem/cameras.bin"), "mem/cameras.bin: truncated");
+    LANGSVR_CHECK_ERROR_CONTAINS(parse_colmap_images_bin(ip, 3, "mem/images.bin"), "mem/images.bin");
+
+    TempDir dir;
+    write_colmap_text(dir.path(), cams, images, 4);
+    const auto text_cameras = parse_colmap_cameras_txt(read_all(dir.file("cameras.txt")), "mem/cameras.txt");
+    CHECK(text_cameras.at(3).params == cams[0].params);
+    const auto text_images = parse_colmap_images_txt(read_all(dir.file("images.txt")), "mem/images.txt");
+    REQUIRE(text_images.size() == 2);
+    CHECK(text_images[0].name == "a b.png");
+    CHECK(text_images[0].tvec[2] == 2.0);
+    CHECK(parse_colmap_points3d_txt(read_all(dir.file("points3D.txt")), "mem/points3D.txt") == 4);
+    LANGSVR_CHECK_ERROR_CONTAINS(parse_colmap_cameras_txt("1 PINHOLE 40 30 1 2 3\n", "mem/cameras.txt"), "mem/cameras.txt: line 1");
+}

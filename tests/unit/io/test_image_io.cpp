@@ -210,3 +210,24 @@ TEST_CASE("composite_rgba") {
     CHECK(composite_rgba(ga, 0.0f).data == std::vector<uint8_t>{200, 200, 200});
     CHECK_THROWS_AS(composite_rgba(pattern_image(2, 2, 3), 1.0f), Error);
 }
+
+TEST_CASE("decode_image8 / decode_image_float read from memory what read_image* read from a file") {
+    TempDir dir;
+    const Image8 img = pattern_image(5, 4, 3, 2);
+    write_png(dir.file("a.png"), img);
+    const std::string png = read_all(dir.file("a.png"));
+    const auto* p = reinterpret_cast<const uint8_t*>(png.data());
+    CHECK(decode_image8(p, png.size(), "mem.png").data == img.data);
+    CHECK(decode_image_float(p, png.size(), "mem.png").data == read_image_float(dir.file("a.png")).data);
+
+    ImageF f(3, 2, 1);
+    for (size_t i = 0; i < f.data.size(); ++i) f.data[i] = float(i) - 2.5f;
+    write_exr(dir.file("a.exr"), f);
+    const std::string exr = read_all(dir.file("a.exr"));
+    const auto* e = reinterpret_cast<const uint8_t*>(exr.data());
+    CHECK(decode_image_float(e, exr.size(), "mem.exr").data == f.data);
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image8(e, exr.size(), "mem.exr"), "mem.exr");
+    // Cut short, the EXR decoder's error names the source.
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image_float(e, exr.size() - 10, "mem.exr"), "mem.exr");
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image8(p, 0, "mem.png"), "empty");
+}

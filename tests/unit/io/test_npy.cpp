@@ -178,3 +178,17 @@ TEST_CASE("npy headers: versions, spellings, and malformed files") {
     NpyArray bad = make_array<float>("<f4", {3}, {1.0f});
     LANGSVR_CHECK_ERROR_CONTAINS(write_npy(dir.file("bad.npy"), bad), "bad.npy");
 }
+
+TEST_CASE("parse_npy reads a buffer as read_npy reads the file") {
+    TempDir dir;
+    const std::vector<float> f{1.5f, -2.0f, 0.25f};
+    write_npy(dir.file("f.npy"), {3}, f.data());
+    const std::string bytes = read_all(dir.file("f.npy"));
+    const NpyArray a = parse_npy(reinterpret_cast<const uint8_t*>(bytes.data()), bytes.size(), "buffer.npy");
+    CHECK(a.source == "buffer.npy");
+    CHECK(a.shape == std::vector<int64_t>{3});
+    CHECK(npy_as_float(a) == f);
+    LANGSVR_CHECK_ERROR_CONTAINS(parse_npy(reinterpret_cast<const uint8_t*>(bytes.data()), bytes.size() - 1, "buffer.npy"),
+                                 "buffer.npy: truncated npy data");
+    LANGSVR_CHECK_ERROR_CONTAINS(parse_npy(nullptr, 0, "buffer.npy"), "buffer.npy: empty file");
+}

@@ -317,3 +317,29 @@ TEST_CASE("malformed transforms files throw Error naming the file") {
         LANGSVR_CHECK_ERROR_CONTAINS(load_transforms_dataset(dir.file("emptydir")), "emptydir");
     }
 }
+
+TEST_CASE("parse_transforms_json: the frames as written, no image read") {
+    const std::string text = R"({"camera_angle_x": 0.5, "w": 40, "k1": 0.01,
+        "frames": [{"file_path": "b/r_10", "fl_x": 30, "transform_matrix": [[1, 0, 0, 1], [0, 1, 0, 2], [0, 0, 1, 3]]},
+                   {"file_path": "b/r_2", "h": 20, "transform_matrix": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}]})";
+    const TransformsFile f = parse_transforms_json(text, "memory/transforms.json");
+    CHECK(f.nerf_synthetic);
+    CHECK(!f.bounds);
+    REQUIRE(f.frames.size() == 2);
+    // Natural order of file_path; index keeps the position in the file.
+    CHECK(f.frames[0].file_path == "b/r_2");
+    CHECK(f.frames[0].index == 1);
+    CHECK(f.frames[0].height == 20);
+    CHECK(f.frames[0].width == 40);
+    CHECK(f.frames[0].camera_angle_x == 0.5);
+    CHECK(!f.frames[0].fl_x);
+    CHECK(f.frames[1].file_path == "b/r_10");
+    CHECK(f.frames[1].fl_x == 30.0);
+    CHECK(f.frames[1].camera_angle_x == 0.5);  // the file's, but the loader uses fl_x when both are set
+    CHECK(f.frames[1].distortion.k1 == 0.01);
+    // OpenGL -> OpenCV: the camera's y and z axes flip, the position stays.
+    CHECK(f.frames[1].pose.rotation == std::array<double, 9>{1, 0, 0, 0, -1, 0, 0, 0, -1});
+    CHECK(f.frames[1].pose.position.z == 3.0);
+    LANGSVR_CHECK_ERROR_CONTAINS(parse_transforms_json("{\"frames\": []}", "memory/t.json"), "memory/t.json");
+    LANGSVR_CHECK_ERROR_CONTAINS(parse_transforms_json("{", "memory/t.json"), "invalid JSON");
+}
