@@ -4,8 +4,9 @@
 # Run as root (or with sudo) on a fresh Debian 12 machine; as another user it only reports.
 set -euo pipefail
 
+# clang and libclang-rt-14-dev (libFuzzer's runtime) build the fuzz targets (scripts/fuzz.sh).
 packages=(cmake g++ make pkg-config libeigen3-dev libfmt-dev nlohmann-json3-dev libopenexr-dev libimath-dev
-          libtinygltf-dev libstb-dev doctest-dev zlib1g-dev python3 python3-numpy)
+          libtinygltf-dev libstb-dev doctest-dev zlib1g-dev python3 python3-numpy clang libclang-rt-14-dev)
 
 missing=()
 for p in "${packages[@]}"; do

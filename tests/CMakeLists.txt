@@ -48,6 +48,8 @@ endif()
 add_subdirectory(capi)
 add_subdirectory(package)
 add_subdirectory(sanitize)
+# libFuzzer targets for every parser, with LANGSVR_FUZZ=ON in a Clang tree (docs/fuzzing.md).
+add_subdirectory(fuzz)
 
 # The Python binding's tests, over the shared library just built. They need Debian's python3 and
 # python3-numpy (scripts/setup.sh installs them); without NumPy every case is skipped.

@@ -1,0 +1,60 @@
+# SPDX-License-Identifier: Apache-2.0
+# libFuzzer targets, one per parser (docs/fuzzing.md). Off by default: they need Clang, and are
+# meant for a build tree of their own whose whole project is compiled with
+#   -fsanitize=address,undefined,fuzzer-no-link
+# (so the library is coverage-instrumented and checked). This file adds -fsanitize=fuzzer to the
+# fuzz targets only (libFuzzer's main and runtime) and changes nothing else. scripts/fuzz.sh
+# configures such a tree and runs the targets.
+option(LANGSVR_FUZZ "Build the libFuzzer targets of tests/fuzz (Clang only)" OFF)
+if(NOT LANGSVR_FUZZ)
+  return()
+endif()
+if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+  message(FATAL_ERROR
+    "LANGSVR_FUZZ=ON needs Clang (libFuzzer is part of it), but the C++ compiler is "
+    "${CMAKE_CXX_COMPILER_ID} (${CMAKE_CXX_COMPILER}). Configure a separate build tree with "
+    "CC=clang CXX=clang++ (Debian: apt-get install clang libclang-rt-14-dev); see docs/fuzzing.md.")
+endif()
+if(NOT CMAKE_CXX_FLAGS MATCHES "fuzzer-no-link")
+  message(WARNING
+    "LANGSVR_FUZZ=ON without -fsanitize=...,fuzzer-no-link in CMAKE_CXX_FLAGS: the library is not "
+    "coverage-instrumented, so the fuzzers run blind. See docs/fuzzing.md for the intended configuration.")
+endif()
+
+# Target name suffix = source file fuzz_<name>.cpp = corpus folder corpus/<name> (= <name>.dict).
+set(LANGSVR_FUZZ_TARGETS lsvr transforms_json colmap_text colmap_binary npy safetensors ovs_label image)
+set(LANGSVR_FUZZ_CI_RUNS 20000 CACHE STRING "CTest fuzz_* runs: new executions after the seed corpus")
+set(LANGSVR_FUZZ_CI_SECONDS 15 CACHE STRING "CTest fuzz_* runs: time limit of each, in seconds")
+
+foreach(name ${LANGSVR_FUZZ_TARGETS})
+  add_executable(fuzz_${name} fuzz_${name}.cpp)
+  target_link_libraries(fuzz_${name} PRIVATE langsvr_core)
+  target_compile_options(fuzz_${name} PRIVATE -fsanitize=fuzzer)
+  target_link_options(fuzz_${name} PRIVATE -fsanitize=fuzzer)
+  langsvr_set_warnings(fuzz_${name})
+
+  set(dict "")
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${name}.dict)
+    set(dict ${CMAKE_CURRENT_SOURCE_DIR}/${name}.dict)
+  endif()
+  # A short run over the seed corpus; new inputs go to a scratch folder in the build tree, so the
+  # committed corpus is never written to. Failing inputs are left in fuzz-artifacts/.
+  add_test(NAME fuzz_${name}
+           COMMAND ${CMAKE_COMMAND} -DFUZZER=$<TARGET_FILE:fuzz_${name}>
+                   -DSEEDS=${CMAKE_CURRENT_SOURCE_DIR}/corpus/${name} -DDICT=${dict}
+                   -DWORK=${CMAKE_CURRENT_BINARY_DIR}/fuzz-run/${name}
+                   -DARTIFACTS=${CMAKE_CURRENT_BINARY_DIR}/fuzz-artifacts
+                   -DRUNS=${LANGSVR_FUZZ_CI_RUNS} -DSECONDS=${LANGSVR_FUZZ_CI_SECONDS}
+                   -P ${CMAKE_CURRENT_SOURCE_DIR}/run_fuzz_test.cmake)
+  set_tests_properties(fuzz_${name} PROPERTIES TIMEOUT 300 LABELS fuzz)
+endforeach()
+
+# stb's decoders instrumented (see the file).
+target_sources(fuzz_image PRIVATE stb_image_instrumented.cpp)
+target_link_libraries(fuzz_image PRIVATE langsvr_stb)
+
+# Writes the seed corpora from the library's own writers (tests/fuzz/make_corpus.cpp).
+add_executable(fuzz_make_corpus make_corpus.cpp)
+target_link_libraries(fuzz_make_corpus PRIVATE langsvr_core OpenEXR::OpenEXR ZLIB::ZLIB langsvr_stb)
+target_compile_definitions(fuzz_make_corpus PRIVATE LANGSVR_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+langsvr_set_warnings(fuzz_make_corpus)
