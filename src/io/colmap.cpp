@@ -314,6 +314,16 @@ int64_t parse_colmap_points3d_txt(const std::string& text, const std::string& pa
 
 namespace {
 
+// A camera made from a file's values that fails validate_camera means a malformed file:
+// format_error, not the invalid_argument that a caller's bad camera gets.
+void validate_file_camera(const Camera& c, const std::string& what) {
+    try {
+        validate_camera(c, what);
+    } catch (const Error& e) {
+        throw Error(Status::format_error, e.what());
+    }
+}
+
 // Rotation matrix (row-major) of a unit quaternion (w, x, y, z).
 std::array<double, 9> quat_to_matrix(double w, double x, double y, double z) {
     return {1 - 2 * (y * y + z * z), 2 * (x * y - w * z),     2 * (x * z + w * y),
@@ -494,7 +504,7 @@ Dataset load_colmap_dataset(const std::string& root, const DatasetOptions& optio
         const auto& t = im.tvec;
         job.camera.position = {-(R[0] * t[0] + R[1] * t[1] + R[2] * t[2]), -(R[3] * t[0] + R[4] * t[1] + R[5] * t[2]),
                                -(R[6] * t[0] + R[7] * t[1] + R[8] * t[2])};
-        validate_camera(job.camera, job.what);
+        validate_file_camera(job.camera, job.what);
         job.path = resolve_image(image_dir, im.name, job.what);
         job.name = view_name(im.name);
     }

@@ -43,6 +43,16 @@ std::string frame_what(const std::string& json_path, size_t index, const std::st
     return fmt::format("{}: frame {} ({})", json_path, index, file_path);
 }
 
+// A camera made from a file's values that fails validate_camera means a malformed file:
+// format_error, not the invalid_argument that a caller's bad camera gets.
+void validate_file_camera(const Camera& c, const std::string& what) {
+    try {
+        validate_camera(c, what);
+    } catch (const Error& e) {
+        throw Error(Status::format_error, e.what());
+    }
+}
+
 std::optional<double> number(const json& obj, const char* key, const std::string& what) {
     if (!obj.is_object()) return std::nullopt;
     const auto it = obj.find(key);
@@ -155,7 +165,7 @@ TransformsFile parse_json(const std::string& text, const std::string& json_path)
         Camera probe = fr.pose;
         probe.width = probe.height = 1;
         probe.fx = probe.fy = 1;
-        validate_camera(probe, what);
+        validate_file_camera(probe, what);
 
         fr.fl_x = lookup(f, doc, "fl_x", what, json_path);
         fr.fl_y = lookup(f, doc, "fl_y", what, json_path);
@@ -225,7 +235,7 @@ View load_frame(const FrameSpec& spec, const DatasetOptions& options, float back
     else cam.fy = cam.fx;
     cam.cx = fr.cx.value_or(0.5 * cam.width);
     cam.cy = fr.cy.value_or(0.5 * cam.height);
-    validate_camera(cam, spec.what);
+    validate_file_camera(cam, spec.what);
     return make_view(fs::path(fr.file_path).stem().string(), std::move(image), cam, fr.distortion, options, background,
                      had_alpha);
 }

@@ -46,3 +46,17 @@ void write_file(const std::string& path, const std::string& text);
         }                                                                                     \
         CHECK_MESSAGE(langsvr_threw_, "expected langsvr::Error from " #expr);                 \
     } while (0)
+
+/// Checks that `expr` throws langsvr::Error with status `expected` (a langsvr::Status).
+#define LANGSVR_CHECK_ERROR_STATUS(expr, expected)                                            \
+    do {                                                                                      \
+        bool langsvr_threw_ = false;                                                          \
+        try {                                                                                 \
+            (void)(expr);                                                                     \
+        } catch (const langsvr::Error& e) {                                                   \
+            langsvr_threw_ = true;                                                            \
+            INFO("message: " << e.what());                                                    \
+            CHECK(int(e.status()) == int(expected));                                          \
+        }                                                                                     \
+        CHECK_MESSAGE(langsvr_threw_, "expected langsvr::Error from " #expr);                 \
+    } while (0)

@@ -221,6 +221,14 @@ TEST_CASE("malformed COLMAP models throw Error naming the file") {
         write_colmap_binary(model, s.cams, images);
         LANGSVR_CHECK_ERROR_CONTAINS(load(), "singular");
     }
+    SUBCASE("a camera that fails validate_camera is a format error") {
+        // Like the transforms.json case fuzz_transforms_json found: file values are not arguments.
+        auto cams = s.cams;
+        cams[0].params[0] = -25.0;  // fx
+        write_colmap_text(model, cams, s.images);
+        LANGSVR_CHECK_ERROR_STATUS(load(), Status::format_error);
+        LANGSVR_CHECK_ERROR_CONTAINS(load(), "focal length must be positive");
+    }
     SUBCASE("missing image, wrong size, missing camera") {
         write_colmap_binary(model, s.cams, s.images);
         std::filesystem::remove(dir.path() / "images" / "img2.png");

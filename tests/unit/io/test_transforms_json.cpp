@@ -343,3 +343,22 @@ TEST_CASE("parse_transforms_json: the frames as written, no image read") {
     LANGSVR_CHECK_ERROR_CONTAINS(parse_transforms_json("{\"frames\": []}", "memory/t.json"), "memory/t.json");
     LANGSVR_CHECK_ERROR_CONTAINS(parse_transforms_json("{", "memory/t.json"), "invalid JSON");
 }
+
+TEST_CASE("a pose or intrinsics the file gets wrong are format errors, not invalid arguments") {
+    // Found by fuzz_transforms_json (tests/fuzz/corpus/transforms_json/regress-singular-pose.json):
+    // validate_camera's invalid_argument escaped from the parser for a non-orthonormal matrix.
+    const std::string frame0 = R"({"file_path": "a", "transform_matrix": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 4], [0, 0, 0, 1]]})";
+    const std::string skewed = R"({"file_path": "b", "transform_matrix": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 1, 1, 4], [0, 0, 0, 1]]})";
+    const std::string text = "{\"camera_angle_x\": 0.7, \"frames\": [" + frame0 + ", " + skewed + "]}";
+    LANGSVR_CHECK_ERROR_STATUS(parse_transforms_json(text, "t.json"), Status::format_error);
+    LANGSVR_CHECK_ERROR_CONTAINS(parse_transforms_json(text, "t.json"), "t.json: frame 1 (b): camera rotation");
+
+    // The same through the loader, and for a focal length made from the image size.
+    TempDir dir;
+    write_png(dir.file("a.png"), pattern_image(4, 3, 3));
+    write_file(dir.file("transforms.json"), "{\"camera_angle_x\": 0.7, \"frames\": [" + skewed + "]}");
+    write_png(dir.file("b.png"), pattern_image(4, 3, 3));
+    LANGSVR_CHECK_ERROR_STATUS(load_transforms_dataset(dir.file("transforms.json")), Status::format_error);
+    write_file(dir.file("transforms.json"), "{\"camera_angle_x\": 1e-320, \"frames\": [" + frame0 + "]}");  // fx = inf
+    LANGSVR_CHECK_ERROR_STATUS(load_transforms_dataset(dir.file("transforms.json")), Status::format_error);
+}
