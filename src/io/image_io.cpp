@@ -38,6 +38,45 @@ FileKind sniff(const uint8_t* b, size_t n) {
     return FileKind::unknown;
 }
 
+// stb_image 2.27 (Debian 12's libstb) builds a JPEG Huffman table without checking that its 16
+// code counts sum to at most 256, and then writes past the table's arrays (an out-of-bounds
+// write into the decoder's state, found by fuzz_image). So every DHT segment stb could read is
+// checked first. The walk follows the segment lengths as stb does, and between segments (in
+// entropy-coded data) it takes every 0xFF followed by a byte other than 0x00 and 0xFF as a
+// marker, as stb's bit reader does; RSTn, SOI and TEM carry no length.
+void check_jpeg_huffman_tables(const uint8_t* p, size_t n, const std::string& source) {
+    size_t pos = 2;  // after SOI
+    while (pos + 1 < n) {
+        if (p[pos] != 0xFF || p[pos + 1] == 0x00 || p[pos + 1] == 0xFF) {
+            ++pos;
+            continue;
+        }
+        const uint8_t m = p[pos + 1];
+        if (m == 0xD9) return;  // EOI: stb reads no further
+        if ((m >= 0xD0 && m <= 0xD8) || m == 0x01 || pos + 3 >= n) {
+            pos += 2;
+            continue;
+        }
+        const size_t length = size_t(p[pos + 2]) << 8 | p[pos + 3];  // includes its own two bytes
+        if (m == 0xC4) {
+            // Tables as stb reads them: class/id byte, 16 counts, then the sum of counts values.
+            long left = long(length) - 2;
+            size_t t = pos + 4;
+            while (left > 0) {
+                int codes = 0;
+                for (size_t i = 0; i < 16; ++i) codes += t + 1 + i < n ? p[t + 1 + i] : 0;  // stb reads 0 past the end
+                if (codes > 256)
+                    throw Error(Status::format_error,
+                                fmt::format("{}: corrupt JPEG: a Huffman table (DHT at byte {}) declares {} codes, more than 256",
+                                            source, pos, codes));
+                t += 17 + size_t(codes);
+                left -= 17 + codes;
+            }
+        }
+        pos += length >= 2 ? 2 + length : 2;
+    }
+}
+
 // Checks the bytes of an encoded image and tells which decoder takes them.
 FileKind check_image_bytes(const uint8_t* data, size_t size, const std::string& source) {
     if (size == 0) throw Error(Status::format_error, fmt::format("{}: empty file, not an image", source));
@@ -45,6 +84,7 @@ FileKind check_image_bytes(const uint8_t* data, size_t size, const std::string& 
     const FileKind kind = sniff(data, size);
     if (kind == FileKind::unknown)
         throw Error(Status::format_error, fmt::format("{}: not a PNG, JPEG or EXR image (unrecognized file signature)", source));
+    if (kind == FileKind::jpeg) check_jpeg_huffman_tables(data, size, source);
     return kind;
 }
 

@@ -231,3 +231,29 @@ TEST_CASE("decode_image8 / decode_image_float read from memory what read_image* 
     LANGSVR_CHECK_ERROR_CONTAINS(decode_image_float(e, exr.size() - 10, "mem.exr"), "mem.exr");
     LANGSVR_CHECK_ERROR_CONTAINS(decode_image8(p, 0, "mem.png"), "empty");
 }
+
+TEST_CASE("a JPEG Huffman table of more than 256 codes is refused before stb builds it") {
+    // Found by fuzz_image (tests/fuzz/corpus/image/regress-jpeg-dht-overflow): stb_image 2.27
+    // writes past its Huffman arrays for such a table. Valid JPEGs, DHT tables included, still read.
+    TempDir dir;
+    const Image8 img = pattern_image(16, 8, 3, 1);
+    const std::string path = dir.file("a.jpg");
+    REQUIRE(stbi_write_jpg(path.c_str(), 16, 8, 3, img.data.data(), 90));
+    std::string jpeg = read_all(path);
+    const auto* p = reinterpret_cast<const uint8_t*>(jpeg.data());
+    CHECK(decode_image8(p, jpeg.size(), "a.jpg").width == 16);
+    const size_t dht = jpeg.find("\xFF\xC4");
+    REQUIRE(dht != std::string::npos);
+    for (size_t i = 0; i < 16; ++i) jpeg[dht + 5 + i] = char(0x20);  // 16 x 32 = 512 codes
+    p = reinterpret_cast<const uint8_t*>(jpeg.data());
+    LANGSVR_CHECK_ERROR_STATUS(decode_image8(p, jpeg.size(), "a.jpg"), Status::format_error);
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image8(p, jpeg.size(), "a.jpg"), "a.jpg: corrupt JPEG: a Huffman table");
+    // A DHT between the scans of a progressive file is reached through the entropy-coded data.
+    const char sos[] = "\xFF\xDA\x00\x08\x01\x01\x00\x00\x3F\x00" "\x12\x34\xFF\x00\x56" "\xFF\xC4\x00\x13\x00";
+    const std::string tail = std::string(sos, sizeof sos - 1) + std::string(16, '\x11') + "\xFF\xD9";
+    std::string progressive = read_all(path);
+    progressive.resize(progressive.size() - 2);  // drop EOI
+    progressive += tail;
+    p = reinterpret_cast<const uint8_t*>(progressive.data());
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image8(p, progressive.size(), "b.jpg"), "Huffman table");
+}
