@@ -177,7 +177,49 @@ private:
     uint64_t m_pos = 0;
 };
 
+uint32_t load_le32(const uint8_t* p) { return uint32_t(p[0]) | uint32_t(p[1]) << 8 | uint32_t(p[2]) << 16 | uint32_t(p[3]) << 24; }
+
+// OpenEXR 3.1 allocates an attribute's declared size before it reads the value (an unknown type
+// becomes an opaque attribute of that many bytes), so a few hundred bytes could make it allocate
+// gigabytes (found by fuzz_image: 1.9 GB, seconds per input under ASan). The headers are
+// therefore walked first, following the file layout (magic, version, then per part attributes
+// of name, type name, int32 size and value, each header ended by a NUL, a multi-part list by an
+// empty header), and every declared size must fit in the bytes that remain.
+void check_exr_header(const uint8_t* p, size_t n, const std::string& source) {
+    auto fail = [&](const std::string& what) {
+        throw Error(Status::format_error, fmt::format("{}: corrupt EXR header: {}", source, what));
+    };
+    if (n < 8) fail("the file ends inside the version field");
+    const bool multipart = (load_le32(p + 4) & 0x1000) != 0;
+    size_t pos = 8;
+    for (int part = 0;; ++part) {
+        if (pos >= n) fail("the file ends inside the header");
+        if (multipart && part > 0 && p[pos] == 0) return;  // the empty header after the last part
+        while (p[pos] != 0) {  // attributes
+            const auto* name_end = static_cast<const uint8_t*>(std::memchr(p + pos, 0, n - pos));
+            if (!name_end) fail("an attribute name runs to the end of the file");
+            const std::string name(reinterpret_cast<const char*>(p + pos), size_t(name_end - (p + pos)));
+            const size_t type_at = size_t(name_end - p) + 1;
+            const auto* type_end = type_at < n ? static_cast<const uint8_t*>(std::memchr(p + type_at, 0, n - type_at)) : nullptr;
+            if (!type_end) fail(fmt::format("the type of attribute '{}' runs to the end of the file", name));
+            const std::string type(reinterpret_cast<const char*>(p + type_at), size_t(type_end - (p + type_at)));
+            const size_t size_at = size_t(type_end - p) + 1;
+            if (n - size_at < 4) fail(fmt::format("the file ends inside the size of attribute '{}'", name));
+            const int32_t value_size = int32_t(load_le32(p + size_at));
+            const size_t value_at = size_at + 4;
+            if (value_size < 0 || size_t(value_size) > n - value_at)
+                fail(fmt::format("attribute '{}' ({}) declares {} bytes, more than the {} left in the file", name, type,
+                                 value_size, n - value_at));
+            pos = value_at + size_t(value_size);
+            if (pos >= n) fail("the file ends inside the header");
+        }
+        ++pos;  // the NUL ending this header
+        if (!multipart) return;
+    }
+}
+
 ImageF decode_exr(const uint8_t* data, size_t size, const std::string& path) {
+    check_exr_header(data, size, path);
     try {
         MemoryIStream stream(data, size, path);
         Imf::InputFile file(stream);

@@ -6,6 +6,9 @@
 #include <ImfChannelList.h>
 #include <ImfFrameBuffer.h>
 #include <ImfHeader.h>
+#include <ImfMultiPartOutputFile.h>
+#include <ImfOutputPart.h>
+#include <ImfPartType.h>
 #include <ImfOutputFile.h>
 #include <ImfTiledOutputFile.h>
 #include <stb_image_write.h>
@@ -421,6 +424,31 @@ void exr_seed(const fs::path& tmp, const std::string& name, Imf::Compression com
     put("image", name, bytes_of(path));
 }
 
+// Two scanline parts (the reader decodes the first).
+void exr_multipart_seed(const fs::path& tmp) {
+    const int w = 3, h = 2;
+    std::vector<float> values(size_t(w) * h, 0.25f);
+    std::vector<Imf::Header> headers(2, Imf::Header(w, h));
+    for (size_t i = 0; i < headers.size(); ++i) {
+        headers[i].setName(i ? "second" : "first");
+        headers[i].setType(Imf::SCANLINEIMAGE);
+        headers[i].compression() = Imf::ZIP_COMPRESSION;
+        headers[i].channels().insert("Y", Imf::Channel(Imf::FLOAT));
+    }
+    const std::string path = (tmp / "multipart.exr").string();
+    {
+        Imf::MultiPartOutputFile file(path.c_str(), headers.data(), int(headers.size()));
+        for (int i = 0; i < 2; ++i) {
+            Imf::OutputPart part(file, i);
+            Imf::FrameBuffer fb;
+            fb.insert("Y", Imf::Slice(Imf::FLOAT, reinterpret_cast<char*>(values.data()), sizeof(float), sizeof(float) * w));
+            part.setFrameBuffer(fb);
+            part.writePixels(h);
+        }
+    }
+    put("image", "exr-multipart", bytes_of(path));
+}
+
 void image_seeds(const fs::path& tmp) {
     for (int c = 1; c <= 4; ++c) {
         const std::string path = (tmp / "p.png").string();
@@ -458,11 +486,12 @@ void image_seeds(const fs::path& tmp) {
     exr_seed(tmp, "exr-b44-half", Imf::B44_COMPRESSION, Imf::HALF, {"R", "G", "B"}, false);
     exr_seed(tmp, "exr-dwaa-half", Imf::DWAA_COMPRESSION, Imf::HALF, {"R", "G", "B"}, false);
     exr_seed(tmp, "exr-zips-tiled", Imf::ZIPS_COMPRESSION, Imf::FLOAT, {"c000", "c001"}, true);
+    exr_multipart_seed(tmp);
     // Near-valid: a PNG cut inside its data, an EXR cut after its header.
     const std::vector<uint8_t> p = png16(3, 2, 1);
     put("image", "png-truncated", std::vector<uint8_t>(p.begin(), p.end() - 20));
     const std::vector<uint8_t> e = bytes_of((tmp / "y.exr").string());
-    put("image", "exr-truncated", std::vector<uint8_t>(e.begin(), e.begin() + std::ptrdiff_t(e.size() * 2 / 3)));
+    put("image", "exr-truncated", std::vector<uint8_t>(e.begin(), e.end() - 10));  // inside the pixel data
 }
 
 }  // namespace

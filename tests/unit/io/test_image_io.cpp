@@ -257,3 +257,30 @@ TEST_CASE("a JPEG Huffman table of more than 256 codes is refused before stb bui
     p = reinterpret_cast<const uint8_t*>(progressive.data());
     LANGSVR_CHECK_ERROR_CONTAINS(decode_image8(p, progressive.size(), "b.jpg"), "Huffman table");
 }
+
+TEST_CASE("an EXR attribute larger than the file is refused before OpenEXR allocates it") {
+    // Found by fuzz_image (tests/fuzz/corpus/image/regress-exr-attribute-size): OpenEXR allocated
+    // an unknown attribute's declared 1.9 GB before finding that the file ends.
+    TempDir dir;
+    ImageF f(2, 2, 1);
+    f.data = {1, 2, 3, 4};
+    write_exr(dir.file("a.exr"), f);
+    const std::string exr = read_all(dir.file("a.exr"));
+    auto with_attribute = [&](int32_t declared, const std::string& value) {
+        std::string s = exr.substr(0, 8) + std::string("junk\0mystery\0", 13);
+        s.append(reinterpret_cast<const char*>(&declared), 4);
+        return s + value + exr.substr(8);
+    };
+    CHECK(decode_image_float(reinterpret_cast<const uint8_t*>(exr.data()), exr.size(), "ok.exr").data == f.data);
+    const std::string huge = with_attribute(0x70000000, "abc");
+    const auto* p = reinterpret_cast<const uint8_t*>(huge.data());
+    LANGSVR_CHECK_ERROR_STATUS(decode_image_float(p, huge.size(), "bad.exr"), Status::format_error);
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image_float(p, huge.size(), "bad.exr"),
+                                 "bad.exr: corrupt EXR header: attribute 'junk' (mystery) declares 1879048192 bytes");
+    const std::string negative = with_attribute(-5, "");
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image_float(reinterpret_cast<const uint8_t*>(negative.data()), negative.size(), "bad.exr"),
+                                 "declares -5 bytes");
+    // Cut inside the header: named as such, not passed to OpenEXR.
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image_float(reinterpret_cast<const uint8_t*>(exr.data()), 20, "cut.exr"),
+                                 "cut.exr: corrupt EXR header");
+}
