@@ -77,6 +77,23 @@ void check_jpeg_huffman_tables(const uint8_t* p, size_t n, const std::string& so
     }
 }
 
+uint32_t load_be32(const uint8_t* p) { return uint32_t(p[0]) << 24 | uint32_t(p[1]) << 16 | uint32_t(p[2]) << 8 | uint32_t(p[3]); }
+
+// stb_image 2.27 allocates a PNG chunk's declared length before reading it (an IDAT claiming
+// 1.28 GB in a 100-byte file: found by fuzz_image), so every chunk up to IEND must lie inside
+// the file first: length, type, then that many data bytes (the CRC may be cut off; stb skips it).
+void check_png_chunks(const uint8_t* p, size_t n, const std::string& source) {
+    for (size_t pos = 8; pos + 8 <= n;) {
+        const uint32_t length = load_be32(p + pos);
+        const std::string type(reinterpret_cast<const char*>(p + pos + 4), 4);
+        if (length > n - pos - 8)
+            throw Error(Status::format_error, fmt::format("{}: corrupt PNG: chunk '{}' at byte {} declares {} bytes, more than the {} left",
+                                                          source, type, pos, length, n - pos - 8));
+        if (type == "IEND") return;
+        pos += 12 + size_t(length);
+    }
+}
+
 // Checks the bytes of an encoded image and tells which decoder takes them.
 FileKind check_image_bytes(const uint8_t* data, size_t size, const std::string& source) {
     if (size == 0) throw Error(Status::format_error, fmt::format("{}: empty file, not an image", source));
@@ -85,6 +102,7 @@ FileKind check_image_bytes(const uint8_t* data, size_t size, const std::string& 
     if (kind == FileKind::unknown)
         throw Error(Status::format_error, fmt::format("{}: not a PNG, JPEG or EXR image (unrecognized file signature)", source));
     if (kind == FileKind::jpeg) check_jpeg_huffman_tables(data, size, source);
+    if (kind == FileKind::png) check_png_chunks(data, size, source);
     return kind;
 }
 
@@ -179,47 +197,106 @@ private:
 
 uint32_t load_le32(const uint8_t* p) { return uint32_t(p[0]) | uint32_t(p[1]) << 8 | uint32_t(p[2]) << 16 | uint32_t(p[3]) << 24; }
 
+// Bytes that OpenEXR 3.1 reads for an attribute of a fixed-size type, whatever size the file
+// declares; 0 for the types it reads by the declared size (string, stringvector, floatvector,
+// idmanifest, unknown types) or by their content (chlist, preview).
+size_t exr_fixed_size(const std::string& type) {
+    static const std::pair<const char*, size_t> kFixed[] = {
+        {"box2i", 16}, {"box2f", 16}, {"chromaticities", 32}, {"compression", 1}, {"deepImageState", 1},
+        {"double", 8}, {"envmap", 1},  {"float", 4},           {"int", 4},          {"keycode", 28},
+        {"lineOrder", 1}, {"m33f", 36}, {"m33d", 72},          {"m44f", 64},        {"m44d", 128},
+        {"rational", 8}, {"tiledesc", 9}, {"timecode", 8},     {"v2i", 8},          {"v2f", 8},
+        {"v2d", 16},    {"v3i", 12},   {"v3f", 12},            {"v3d", 24}};
+    for (const auto& [name, size] : kFixed)
+        if (type == name) return size;
+    return 0;
+}
+
+// What decode_exr needs to know before OpenEXR allocates for the first part.
+struct ExrHeaderInfo {
+    bool has_data_window = false;
+    int64_t width = 0, height = 0;
+    size_t channels = 0;
+};
+
 // OpenEXR 3.1 allocates an attribute's declared size before it reads the value (an unknown type
 // becomes an opaque attribute of that many bytes), so a few hundred bytes could make it allocate
 // gigabytes (found by fuzz_image: 1.9 GB, seconds per input under ASan). The headers are
 // therefore walked first, following the file layout (magic, version, then per part attributes
 // of name, type name, int32 size and value, each header ended by a NUL, a multi-part list by an
-// empty header), and every declared size must fit in the bytes that remain.
-void check_exr_header(const uint8_t* p, size_t n, const std::string& source) {
+// empty header). Every declared size must fit in the bytes that remain, and must be the size
+// OpenEXR will read: it reads fixed-size types and channel lists by their content, so a
+// declared size that disagrees would make it read the following bytes differently from this walk.
+ExrHeaderInfo check_exr_header(const uint8_t* p, size_t n, const std::string& source) {
     auto fail = [&](const std::string& what) {
         throw Error(Status::format_error, fmt::format("{}: corrupt EXR header: {}", source, what));
     };
+    auto c_string = [&](size_t at, const char* what) {
+        const auto* end = at < n ? static_cast<const uint8_t*>(std::memchr(p + at, 0, std::min<size_t>(n - at, 256))) : nullptr;
+        if (!end) fail(fmt::format("{} at byte {} is not a NUL-terminated name of at most 255 characters", what, at));
+        return std::string(reinterpret_cast<const char*>(p + at), size_t(end - (p + at)));
+    };
     if (n < 8) fail("the file ends inside the version field");
     const bool multipart = (load_le32(p + 4) & 0x1000) != 0;
+    ExrHeaderInfo info;
     size_t pos = 8;
     for (int part = 0;; ++part) {
         if (pos >= n) fail("the file ends inside the header");
-        if (multipart && part > 0 && p[pos] == 0) return;  // the empty header after the last part
+        if (multipart && part > 0 && p[pos] == 0) return info;  // the empty header after the last part
         while (p[pos] != 0) {  // attributes
-            const auto* name_end = static_cast<const uint8_t*>(std::memchr(p + pos, 0, n - pos));
-            if (!name_end) fail("an attribute name runs to the end of the file");
-            const std::string name(reinterpret_cast<const char*>(p + pos), size_t(name_end - (p + pos)));
-            const size_t type_at = size_t(name_end - p) + 1;
-            const auto* type_end = type_at < n ? static_cast<const uint8_t*>(std::memchr(p + type_at, 0, n - type_at)) : nullptr;
-            if (!type_end) fail(fmt::format("the type of attribute '{}' runs to the end of the file", name));
-            const std::string type(reinterpret_cast<const char*>(p + type_at), size_t(type_end - (p + type_at)));
-            const size_t size_at = size_t(type_end - p) + 1;
+            const std::string name = c_string(pos, "an attribute name");
+            const std::string type = c_string(pos + name.size() + 1, "an attribute type");
+            const size_t size_at = pos + name.size() + type.size() + 2;
             if (n - size_at < 4) fail(fmt::format("the file ends inside the size of attribute '{}'", name));
-            const int32_t value_size = int32_t(load_le32(p + size_at));
+            const int32_t declared = int32_t(load_le32(p + size_at));
             const size_t value_at = size_at + 4;
-            if (value_size < 0 || size_t(value_size) > n - value_at)
+            if (declared < 0 || size_t(declared) > n - value_at)
                 fail(fmt::format("attribute '{}' ({}) declares {} bytes, more than the {} left in the file", name, type,
-                                 value_size, n - value_at));
-            pos = value_at + size_t(value_size);
+                                 declared, n - value_at));
+            const size_t size = size_t(declared);
+            const uint8_t* v = p + value_at;
+            size_t reads = size;  // what OpenEXR will consume
+            if (const size_t fixed = exr_fixed_size(type)) {
+                reads = fixed;
+            } else if (type == "chlist") {  // (name NUL, int32 type, u8 linear, 3 reserved, int32 x and y sampling)..., NUL
+                size_t q = 0, count = 0;
+                while (q < size && v[q] != 0) {
+                    const auto* end = static_cast<const uint8_t*>(std::memchr(v + q, 0, std::min<size_t>(size - q, 256)));
+                    if (!end) fail(fmt::format("attribute '{}': a channel name is not NUL-terminated within 255 characters", name));
+                    q = size_t(end - v) + 1 + 16;
+                    ++count;
+                }
+                reads = q + 1;  // past the list's final NUL
+                if (part == 0) info.channels = count;
+            } else if (type == "preview") {  // uint32 width, uint32 height, width x height RGBA
+                const uint64_t pixels = size >= 8 ? uint64_t(load_le32(v)) * load_le32(v + 4) : 0;
+                reads = size >= 8 && pixels <= (size - 8) / 4 ? 8 + 4 * size_t(pixels) : size + 1;
+            }
+            if (reads != size) fail(fmt::format("attribute '{}' ({}) declares {} bytes, but its value takes a different size", name, type, size));
+            if (part == 0 && name == "dataWindow" && type == "box2i") {
+                info.has_data_window = true;
+                info.width = int64_t(int32_t(load_le32(v + 8))) - int32_t(load_le32(v)) + 1;
+                info.height = int64_t(int32_t(load_le32(v + 12))) - int32_t(load_le32(v + 4)) + 1;
+            }
+            pos = value_at + size;
             if (pos >= n) fail("the file ends inside the header");
         }
         ++pos;  // the NUL ending this header
-        if (!multipart) return;
+        if (!multipart) return info;
     }
 }
 
+// Largest EXR decoded, width x height x channels: 1 GiB of floats.
+constexpr int64_t kMaxExrValues = int64_t(1) << 28;
+
 ImageF decode_exr(const uint8_t* data, size_t size, const std::string& path) {
-    check_exr_header(data, size, path);
+    // Sizes are checked on the walked header before OpenEXR allocates anything for them.
+    const ExrHeaderInfo info = check_exr_header(data, size, path);
+    if (info.has_data_window && (info.width <= 0 || info.height <= 0 || info.width > 65535 || info.height > 65535))
+        throw Error(Status::format_error, fmt::format("{}: invalid EXR data window {}x{}", path, info.width, info.height));
+    if (info.width * info.height * int64_t(info.channels) > kMaxExrValues)
+        throw Error(Status::unsupported, fmt::format("{}: EXR image of {}x{} pixels and {} channels is too large", path,
+                                                     info.width, info.height, info.channels));
     try {
         MemoryIStream stream(data, size, path);
         Imf::InputFile file(stream);
@@ -229,13 +306,29 @@ ImageF decode_exr(const uint8_t* data, size_t size, const std::string& path) {
             throw Error(Status::format_error, fmt::format("{}: invalid EXR data window {}x{}", path, w, h));
         const auto names = exr_channel_order(file.header().channels());
         if (names.empty()) throw Error(Status::format_error, fmt::format("{}: EXR file has no channels", path));
-        ImageF img(int(w), int(h), int(names.size()));
-        Imf::FrameBuffer fb;
+        if (w * h * int64_t(names.size()) > kMaxExrValues)
+            throw Error(Status::unsupported, fmt::format("{}: EXR image of {}x{} pixels and {} channels is too large", path, w, h,
+                                                         names.size()));
+        // Read in strips of about 16 MB, so that the image grows only as its pixels are decoded:
+        // a small file whose header claims a large image fails at its first missing strip.
+        ImageF img;
+        img.width = int(w);
+        img.height = int(h);
+        img.channels = int(names.size());
+        const size_t row = size_t(w) * names.size();
+        const int64_t strip = int64_t(std::max<size_t>(1, (size_t(1) << 22) / row));
         const size_t xs = sizeof(float) * names.size(), ys = xs * size_t(w);
-        for (size_t c = 0; c < names.size(); ++c)
-            fb.insert(names[c], Imf::Slice::Make(Imf::FLOAT, img.data.data() + c, dw, xs, ys));
-        file.setFrameBuffer(fb);
-        file.readPixels(dw.min.y, dw.max.y);
+        for (int64_t y0 = dw.min.y; y0 <= dw.max.y; y0 += strip) {
+            const int64_t y1 = std::min<int64_t>(y0 + strip - 1, dw.max.y);
+            const size_t first = img.data.size();
+            img.data.resize(first + size_t(y1 - y0 + 1) * row);
+            const Imath::Box2i window(Imath::V2i(dw.min.x, int(y0)), Imath::V2i(dw.max.x, int(y1)));
+            Imf::FrameBuffer fb;
+            for (size_t c = 0; c < names.size(); ++c)
+                fb.insert(names[c], Imf::Slice::Make(Imf::FLOAT, img.data.data() + first + c, window, xs, ys));
+            file.setFrameBuffer(fb);
+            file.readPixels(int(y0), int(y1));
+        }
         return img;
     } catch (const Error&) {
         throw;

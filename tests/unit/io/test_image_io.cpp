@@ -284,3 +284,56 @@ TEST_CASE("an EXR attribute larger than the file is refused before OpenEXR alloc
     LANGSVR_CHECK_ERROR_CONTAINS(decode_image_float(reinterpret_cast<const uint8_t*>(exr.data()), 20, "cut.exr"),
                                  "cut.exr: corrupt EXR header");
 }
+
+TEST_CASE("a PNG chunk longer than the file is refused before stb allocates it") {
+    // Found by fuzz_image (tests/fuzz/corpus/image/regress-png-chunk-length): an IDAT claiming
+    // 1.28 GB in a 100-byte file made stb allocate that much before reading it.
+    TempDir dir;
+    write_png(dir.file("a.png"), pattern_image(5, 7, 4, 3));
+    std::string png = read_all(dir.file("a.png"));
+    const size_t idat = png.find("IDAT") - 4;
+    const std::string good = png;
+    png[idat] = '\x4c';  // length 0x4c......
+    const auto* p = reinterpret_cast<const uint8_t*>(png.data());
+    LANGSVR_CHECK_ERROR_STATUS(decode_image8(p, png.size(), "big.png"), Status::format_error);
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image8(p, png.size(), "big.png"), "big.png: corrupt PNG: chunk 'IDAT' at byte 33 declares");
+    // Data after IEND, and a missing final CRC, are left to stb as before.
+    const std::string tail = good + "trailing bytes";
+    CHECK(decode_image8(reinterpret_cast<const uint8_t*>(tail.data()), tail.size(), "a.png").width == 5);
+    CHECK(decode_image8(reinterpret_cast<const uint8_t*>(good.data()), good.size() - 4, "a.png").width == 5);
+}
+
+TEST_CASE("an EXR attribute whose declared size differs from what OpenEXR reads is refused") {
+    // Found by fuzz_image (tests/fuzz/corpus/image/regress-exr-chlist-size): OpenEXR reads a channel
+    // list by its content, not its declared size, so it read the rest of that value as further
+    // attributes, one of them an opaque attribute of a gigabyte.
+    TempDir dir;
+    ImageF f(3, 2, 1);
+    write_exr(dir.file("a.exr"), f);
+    std::string exr = read_all(dir.file("a.exr"));
+    const size_t chlist = exr.find("chlist");
+    REQUIRE(chlist != std::string::npos);
+    exr[chlist + 7] = char(exr[chlist + 7] + 4);  // the declared size of the channel list, 4 bytes too many
+    const auto* p = reinterpret_cast<const uint8_t*>(exr.data());
+    LANGSVR_CHECK_ERROR_STATUS(decode_image_float(p, exr.size(), "a.exr"), Status::format_error);
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image_float(p, exr.size(), "a.exr"),
+                                 "a.exr: corrupt EXR header: attribute 'channels' (chlist) declares");
+    // A fixed-size attribute declaring another size: compression is one byte.
+    exr = read_all(dir.file("a.exr"));
+    const size_t compression = exr.find("compression\0compression", 0, 24);
+    REQUIRE(compression != std::string::npos);
+    exr[compression + 24] = 2;
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image_float(reinterpret_cast<const uint8_t*>(exr.data()), exr.size(), "a.exr"),
+                                 "attribute 'compression' (compression) declares 2 bytes");
+}
+
+TEST_CASE("EXR images are read in strips: rows across strip boundaries are in place") {
+    TempDir dir;
+    ImageF f(4096, 1030, 1);  // strips of 1024 rows at this width
+    for (size_t i = 0; i < f.data.size(); ++i) f.data[i] = float(i % 9973) + float(i / 4096) * 0.5f;
+    write_exr(dir.file("tall.exr"), f);
+    const ImageF back = read_image_float(dir.file("tall.exr"));
+    CHECK(back.width == 4096);
+    CHECK(back.height == 1030);
+    CHECK(back.data == f.data);
+}
