@@ -49,8 +49,11 @@ foreach(name ${LANGSVR_FUZZ_TARGETS})
   set_tests_properties(fuzz_${name} PROPERTIES TIMEOUT 300 LABELS fuzz)
 endforeach()
 
-# stb's decoders instrumented (see the file).
+# stb's decoders instrumented (see the file). Without UBSan's shift checks: stb 2.27's JPEG bit
+# reader shifts by 32 or more on corrupt data (its code_bits goes negative), undefined behaviour
+# that langsvr cannot prevent from outside and that does not touch memory; every other check stays.
 target_sources(fuzz_image PRIVATE stb_image_instrumented.cpp)
+set_source_files_properties(stb_image_instrumented.cpp PROPERTIES COMPILE_OPTIONS "-fno-sanitize=shift")
 target_link_libraries(fuzz_image PRIVATE langsvr_stb)
 
 # Writes the seed corpora from the library's own writers (tests/fuzz/make_corpus.cpp).
