@@ -38,13 +38,20 @@ FileKind sniff(const uint8_t* b, size_t n) {
     return FileKind::unknown;
 }
 
-// stb_image 2.27 (Debian 12's libstb) builds a JPEG Huffman table without checking that its 16
-// code counts sum to at most 256, and then writes past the table's arrays (an out-of-bounds
-// write into the decoder's state, found by fuzz_image). So every DHT segment stb could read is
-// checked first. The walk follows the segment lengths as stb does, and between segments (in
-// entropy-coded data) it takes every 0xFF followed by a byte other than 0x00 and 0xFF as a
-// marker, as stb's bit reader does; RSTn, SOI and TEM carry no length.
+// Two faults of stb_image 2.27 (Debian 12's libstb), found by fuzz_image, are kept away by
+// checking the JPEG's segments first:
+//  - it builds a Huffman table without checking that its 16 code counts sum to at most 256, and
+//    then writes past the table's arrays (out of bounds, into the decoder's state);
+//  - a scan may select a Huffman table that no DHT defined, and stb then decodes with the
+//    uninitialized memory of that table (an assertion in Debian's build aborts the process).
+// The walk follows the segment lengths as stb does, and between segments (in entropy-coded data)
+// it takes every 0xFF followed by a byte other than 0x00 and 0xFF as a marker, as stb's bit reader
+// does; RSTn, SOI and TEM carry no length. Bytes past the end read as 0, as in stb.
 void check_jpeg_huffman_tables(const uint8_t* p, size_t n, const std::string& source) {
+    auto at = [&](size_t i) -> unsigned { return i < n ? p[i] : 0u; };
+    auto fail = [&](const std::string& what) { throw Error(Status::format_error, fmt::format("{}: corrupt JPEG: {}", source, what)); };
+    bool defined[2][4] = {};  // [DC, AC][table id]
+    bool progressive = false;
     size_t pos = 2;  // after SOI
     while (pos + 1 < n) {
         if (p[pos] != 0xFF || p[pos + 1] == 0x00 || p[pos + 1] == 0xFF) {
@@ -58,19 +65,32 @@ void check_jpeg_huffman_tables(const uint8_t* p, size_t n, const std::string& so
             continue;
         }
         const size_t length = size_t(p[pos + 2]) << 8 | p[pos + 3];  // includes its own two bytes
+        if (m == 0xC2) progressive = true;
         if (m == 0xC4) {
             // Tables as stb reads them: class/id byte, 16 counts, then the sum of counts values.
             long left = long(length) - 2;
             size_t t = pos + 4;
             while (left > 0) {
+                const unsigned table_class = at(t) >> 4, id = at(t) & 15;
                 int codes = 0;
-                for (size_t i = 0; i < 16; ++i) codes += t + 1 + i < n ? p[t + 1 + i] : 0;  // stb reads 0 past the end
-                if (codes > 256)
-                    throw Error(Status::format_error,
-                                fmt::format("{}: corrupt JPEG: a Huffman table (DHT at byte {}) declares {} codes, more than 256",
-                                            source, pos, codes));
+                for (size_t i = 0; i < 16; ++i) codes += int(at(t + 1 + i));
+                if (codes > 256) fail(fmt::format("a Huffman table (DHT at byte {}) declares {} codes, more than 256", pos, codes));
+                if (table_class < 2 && id < 4) defined[table_class][id] = true;
                 t += 17 + size_t(codes);
                 left -= 17 + codes;
+            }
+        }
+        if (m == 0xDA) {
+            // Ns, then per component its id and DC/AC table ids, then Ss, Se, Ah/Al. Baseline scans
+            // use both tables; progressive ones the DC table in a first DC scan (Ss = 0, Ah = 0) and
+            // the AC table in AC scans (Ss > 0), none in a DC refinement.
+            const size_t ns = at(pos + 4), after = pos + 5 + 2 * ns;
+            const unsigned ss = at(after), ah = at(after + 2) >> 4;
+            for (size_t c = 0; c < ns; ++c) {
+                const unsigned dc = at(pos + 6 + 2 * c) >> 4, ac = at(pos + 6 + 2 * c) & 15;
+                const bool uses_dc = !progressive || (ss == 0 && ah == 0), uses_ac = !progressive || ss > 0;
+                if ((uses_dc && dc < 4 && !defined[0][dc]) || (uses_ac && ac < 4 && !defined[1][ac]))
+                    fail(fmt::format("the scan at byte {} uses a Huffman table that no DHT defines", pos));
             }
         }
         pos += length >= 2 ? 2 + length : 2;

@@ -337,3 +337,44 @@ TEST_CASE("EXR images are read in strips: rows across strip boundaries are in pl
     CHECK(back.height == 1030);
     CHECK(back.data == f.data);
 }
+
+TEST_CASE("a JPEG scan that selects an undefined Huffman table is refused") {
+    // Found by fuzz_image (tests/fuzz/corpus/image/regress-jpeg-undefined-huffman): stb decoded
+    // with the uninitialized memory of the missing table, and an assertion in Debian's libstb
+    // build aborted the process, depending on what that memory held.
+    TempDir dir;
+    const Image8 img = pattern_image(8, 8, 3, 5);
+    const std::string path = dir.file("a.jpg");
+    REQUIRE(stbi_write_jpg(path.c_str(), 8, 8, 3, img.data.data(), 90));
+    std::string jpeg = read_all(path);
+    const size_t sos = jpeg.find("\xFF\xDA");
+    REQUIRE(sos != std::string::npos);
+    jpeg[sos + 6] = char(0x22);  // component 1: DC and AC table 2, never defined
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image8(reinterpret_cast<const uint8_t*>(jpeg.data()), jpeg.size(), "a.jpg"),
+                                 "a.jpg: corrupt JPEG: the scan at byte");
+
+    // Progressive: a first DC scan needs only its DC table; the AC table may come later, before
+    // the AC scan that uses it.
+    auto bytes = [](std::initializer_list<int> v) {
+        std::string out;
+        for (int b : v) out.push_back(char(b));
+        return out;
+    };
+    const std::string counts = bytes({1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0}) + bytes({0});  // one 1-bit code
+    const std::string dht_dc = bytes({0xFF, 0xC4, 0x00, 0x14, 0x00}) + counts, dht_ac = bytes({0xFF, 0xC4, 0x00, 0x14, 0x10}) + counts;
+    const std::string sof2 = bytes({0xFF, 0xC2, 0x00, 0x0B, 0x08, 0x00, 0x08, 0x00, 0x08, 0x01, 0x01, 0x11, 0x00});
+    const std::string dc_scan = bytes({0xFF, 0xDA, 0x00, 0x08, 0x01, 0x01, 0x00, 0x00, 0x00, 0x00, 0x00});
+    const std::string ac_scan = bytes({0xFF, 0xDA, 0x00, 0x08, 0x01, 0x01, 0x00, 0x01, 0x3F, 0x00, 0x00});
+    auto message = [](const std::string& s) {
+        try {
+            decode_image8(reinterpret_cast<const uint8_t*>(s.data()), s.size(), "p.jpg");
+        } catch (const Error& e) {
+            return std::string(e.what());
+        }
+        return std::string();
+    };
+    const std::string soi = bytes({0xFF, 0xD8}), eoi = bytes({0xFF, 0xD9});
+    CHECK(message(soi + sof2 + dht_dc + dc_scan + dht_ac + ac_scan + eoi).find("Huffman table") == std::string::npos);
+    CHECK(message(soi + sof2 + dht_dc + dc_scan + ac_scan + dht_ac + eoi).find("uses a Huffman table that no DHT defines") !=
+          std::string::npos);
+}
