@@ -135,9 +135,29 @@ std::string stb_reason() {
     return r ? r : "unknown decoder error";
 }
 
+// A header may claim more pixels than the file's data can hold: stb then allocates for them and,
+// for a JPEG, decodes the missing data as zeros (found by fuzz_image: 817 bytes claiming 65289 x
+// 253 pixels took 5 s and 250 MB). Every 8x8 block of a JPEG codes its DC coefficient in at least
+// one bit, so a JPEG holds at least w*h/512 bytes; deflate expands at most 1032:1 (a 258-byte
+// match in 2 bits), so a PNG holds at least a 1032nd of its samples at their bit depth. Valid
+// files always pass.
+void check_pixels_fit_file(FileKind kind, const uint8_t* p, size_t size, int w, int h, const std::string& path) {
+    double needed = 0;  // bytes the pixels need at the least
+    if (kind == FileKind::jpeg) {
+        needed = double(w) * h / 512;
+    } else if (size >= 26) {
+        const int depth = p[24], color = p[25];  // IHDR, the first chunk (stb requires it)
+        const int samples = color == 0 || color == 3 ? 1 : color == 4 ? 2 : color == 2 ? 3 : color == 6 ? 4 : 0;
+        needed = double(w) * h * samples * depth / 8 / 1032;
+    }
+    if (needed > double(size))
+        throw Error(Status::format_error, fmt::format("{}: corrupt or truncated image: the header claims {}x{} pixels, more than "
+                                                      "its {} bytes can hold", path, w, h, size));
+}
+
 // Decodes PNG/JPEG; `sixteen` tells whether the samples are 16-bit (only 16-bit PNGs).
 template <class Fn>
-void decode_stb(const std::string& path, const uint8_t* buf, size_t size, Fn&& on_pixels) {
+void decode_stb(FileKind kind, const std::string& path, const uint8_t* buf, size_t size, Fn&& on_pixels) {
     int w = 0, h = 0, c = 0;
     const int len = int(size);  // check_image_bytes bounds it by INT_MAX
     if (!stbi_info_from_memory(buf, len, &w, &h, &c))
@@ -147,6 +167,7 @@ void decode_stb(const std::string& path, const uint8_t* buf, size_t size, Fn&& o
     // Checked before decoding so that a lying header cannot ask for gigabytes.
     if (w > 65535 || h > 65535 || int64_t(w) * h > (int64_t(1) << 28))
         throw Error(Status::unsupported, fmt::format("{}: image of {}x{} pixels is too large", path, w, h));
+    check_pixels_fit_file(kind, buf, size, w, h, path);
     if (stbi_is_16_bit_from_memory(buf, len)) {
         std::unique_ptr<uint16_t, StbFree> px(stbi_load_16_from_memory(buf, len, &w, &h, &c, 0));
         if (!px) throw Error(Status::format_error, fmt::format("{}: cannot decode image: {}", path, stb_reason()));
@@ -372,7 +393,7 @@ Image8 decode_image8(const uint8_t* data, size_t size, const std::string& source
     if (kind == FileKind::exr)
         throw Error(Status::unsupported, fmt::format("{}: EXR holds float data; read it with read_image_float", source));
     Image8 img;
-    decode_stb(source, data, size, [&](int w, int h, int c, const uint8_t* p8, const uint16_t* p16) {
+    decode_stb(kind, source, data, size, [&](int w, int h, int c, const uint8_t* p8, const uint16_t* p16) {
         img = Image8(w, h, c);
         const size_t n = img.data.size();
         if (p8) {
@@ -389,7 +410,7 @@ ImageF decode_image_float(const uint8_t* data, size_t size, const std::string& s
     const FileKind kind = check_image_bytes(data, size, source);
     if (kind == FileKind::exr) return decode_exr(data, size, source);
     ImageF img;
-    decode_stb(source, data, size, [&](int w, int h, int c, const uint8_t* p8, const uint16_t* p16) {
+    decode_stb(kind, source, data, size, [&](int w, int h, int c, const uint8_t* p8, const uint16_t* p16) {
         img = ImageF(w, h, c);
         const size_t n = img.data.size();
         if (p8) {

@@ -267,9 +267,13 @@ TEST_CASE("an EXR attribute larger than the file is refused before OpenEXR alloc
     write_exr(dir.file("a.exr"), f);
     const std::string exr = read_all(dir.file("a.exr"));
     auto with_attribute = [&](int32_t declared, const std::string& value) {
-        std::string s = exr.substr(0, 8) + std::string("junk\0mystery\0", 13);
+        // append rather than operator+: GCC 12 gives a false -Wrestrict warning on the latter.
+        std::string s = exr.substr(0, 8);
+        s.append("junk\0mystery\0", 13);
         s.append(reinterpret_cast<const char*>(&declared), 4);
-        return s + value + exr.substr(8);
+        s.append(value);
+        s.append(exr, 8, std::string::npos);
+        return s;
     };
     CHECK(decode_image_float(reinterpret_cast<const uint8_t*>(exr.data()), exr.size(), "ok.exr").data == f.data);
     const std::string huge = with_attribute(0x70000000, "abc");
@@ -377,4 +381,37 @@ TEST_CASE("a JPEG scan that selects an undefined Huffman table is refused") {
     CHECK(message(soi + sof2 + dht_dc + dc_scan + dht_ac + ac_scan + eoi).find("Huffman table") == std::string::npos);
     CHECK(message(soi + sof2 + dht_dc + dc_scan + ac_scan + dht_ac + eoi).find("uses a Huffman table that no DHT defines") !=
           std::string::npos);
+}
+
+TEST_CASE("a PNG or JPEG header claiming more pixels than the file can hold is refused") {
+    // Found by fuzz_image (tests/fuzz/corpus/image/regress-jpeg-claimed-size): 817 bytes claiming
+    // 65289 x 253 pixels, which stb decoded from zeros in 5 s and 250 MB.
+    TempDir dir;
+    const Image8 img = pattern_image(16, 8, 3, 2);
+    REQUIRE(stbi_write_jpg(dir.file("a.jpg").c_str(), 16, 8, 3, img.data.data(), 90));
+    std::string jpeg = read_all(dir.file("a.jpg"));
+    const size_t sof = jpeg.find("\xFF\xC0");
+    REQUIRE(sof != std::string::npos);
+    jpeg[sof + 5] = char(0x30);  // height 0x3008 = 12296
+    jpeg[sof + 7] = char(0x30);  // width 0x3010
+    LANGSVR_CHECK_ERROR_STATUS(decode_image8(reinterpret_cast<const uint8_t*>(jpeg.data()), jpeg.size(), "a.jpg"),
+                               Status::format_error);
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image8(reinterpret_cast<const uint8_t*>(jpeg.data()), jpeg.size(), "a.jpg"),
+                                 "a.jpg: corrupt or truncated image: the header claims 12304x12296 pixels");
+
+    write_png(dir.file("a.png"), img);
+    std::string png = read_all(dir.file("a.png"));
+    png[18] = char(0x10);  // IHDR width 0x1000 (stb skips the CRC)
+    png[19] = 0;
+    png[22] = char(0x10);  // height 0x1000
+    png[23] = 0;
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image8(reinterpret_cast<const uint8_t*>(png.data()), png.size(), "a.png"),
+                                 "a.png: corrupt or truncated image: the header claims 4096x4096 pixels");
+
+    // Flat images compress far, but never beyond what deflate and JPEG can do.
+    const Image8 flat(2000, 1500, 1, 77);
+    write_png(dir.file("flat.png"), flat);
+    CHECK(read_image8(dir.file("flat.png")).data == flat.data);
+    REQUIRE(stbi_write_jpg(dir.file("flat.jpg").c_str(), 2000, 1500, 1, flat.data.data(), 10));
+    CHECK(read_image8(dir.file("flat.jpg")).width == 2000);
 }
