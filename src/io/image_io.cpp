@@ -258,6 +258,8 @@ struct ExrHeaderInfo {
     bool has_data_window = false;
     int64_t width = 0, height = 0;
     size_t channels = 0;
+    uint64_t pixel_bytes = 0;                 // stored bytes of one pixel, all channels
+    uint64_t tile_width = 0, tile_height = 0;  // 0 for scanline files
 };
 
 // OpenEXR 3.1 allocates an attribute's declared size before it reads the value (an unknown type
@@ -304,7 +306,10 @@ ExrHeaderInfo check_exr_header(const uint8_t* p, size_t n, const std::string& so
                 while (q < size && v[q] != 0) {
                     const auto* end = static_cast<const uint8_t*>(std::memchr(v + q, 0, std::min<size_t>(size - q, 256)));
                     if (!end) fail(fmt::format("attribute '{}': a channel name is not NUL-terminated within 255 characters", name));
-                    q = size_t(end - v) + 1 + 16;
+                    const size_t type_at = size_t(end - v) + 1;
+                    const uint32_t pixel_type = type_at + 4 <= size ? load_le32(v + type_at) : 0;
+                    if (part == 0) info.pixel_bytes += pixel_type == 1 ? 2 : 4;  // HALF, else UINT or FLOAT
+                    q = type_at + 16;
                     ++count;
                 }
                 reads = q + 1;  // past the list's final NUL
@@ -314,6 +319,10 @@ ExrHeaderInfo check_exr_header(const uint8_t* p, size_t n, const std::string& so
                 reads = size >= 8 && pixels <= (size - 8) / 4 ? 8 + 4 * size_t(pixels) : size + 1;
             }
             if (reads != size) fail(fmt::format("attribute '{}' ({}) declares {} bytes, but its value takes a different size", name, type, size));
+            if (part == 0 && name == "tiles" && type == "tiledesc") {
+                info.tile_width = load_le32(v);
+                info.tile_height = load_le32(v + 4);
+            }
             if (part == 0 && name == "dataWindow" && type == "box2i") {
                 info.has_data_window = true;
                 info.width = int64_t(int32_t(load_le32(v + 8))) - int32_t(load_le32(v)) + 1;
@@ -329,6 +338,10 @@ ExrHeaderInfo check_exr_header(const uint8_t* p, size_t n, const std::string& so
 
 // Largest EXR decoded, width x height x channels: 1 GiB of floats.
 constexpr int64_t kMaxExrValues = int64_t(1) << 28;
+// At most how many times its compressed size an EXR's pixel data can expand: OpenEXR's strongest
+// case is a flat channel that DWA compresses with RLE (at most 64:1) and then zlib (at most
+// 1032:1), about 66000:1; twice that leaves room.
+constexpr double kMaxExrExpansion = double(1 << 17);
 
 ImageF decode_exr(const uint8_t* data, size_t size, const std::string& path) {
     // Sizes are checked on the walked header before OpenEXR allocates anything for them.
@@ -338,6 +351,17 @@ ImageF decode_exr(const uint8_t* data, size_t size, const std::string& path) {
     if (info.width * info.height * int64_t(info.channels) > kMaxExrValues)
         throw Error(Status::unsupported, fmt::format("{}: EXR image of {}x{} pixels and {} channels is too large", path,
                                                      info.width, info.height, info.channels));
+    // OpenEXR allocates for the claimed image and tiles (line and tile buffers) before it reads
+    // any pixel, so a short file claiming a large image or huge tiles is refused here (found by
+    // fuzz_image: 423 bytes with 2 x 33947766 tiles made it allocate 543 MB).
+    const double image_bytes = double(info.width) * double(info.height) * double(info.pixel_bytes);
+    const double tile_bytes = double(info.tile_width) * double(info.tile_height) * double(info.pixel_bytes);
+    if (std::max(image_bytes, tile_bytes) > kMaxExrExpansion * double(size))
+        throw Error(Status::format_error,
+                    fmt::format("{}: corrupt or truncated EXR: the header claims {}x{} pixels{} of {} bytes, more than its {} bytes "
+                                "can hold", path, info.width, info.height,
+                                info.tile_width ? fmt::format(" in {}x{} tiles", info.tile_width, info.tile_height) : "",
+                                info.pixel_bytes, size));
     try {
         MemoryIStream stream(data, size, path);
         Imf::InputFile file(stream);

@@ -415,3 +415,24 @@ TEST_CASE("a PNG or JPEG header claiming more pixels than the file can hold is r
     REQUIRE(stbi_write_jpg(dir.file("flat.jpg").c_str(), 2000, 1500, 1, flat.data.data(), 10));
     CHECK(read_image8(dir.file("flat.jpg")).width == 2000);
 }
+
+TEST_CASE("an EXR header claiming more pixels or larger tiles than the file can hold is refused") {
+    // Found by fuzz_image (tests/fuzz/corpus/image/regress-exr-tile-size): 423 bytes declaring
+    // 2 x 33947766 tiles made OpenEXR allocate 543 MB of tile buffers.
+    const std::string found = read_all(std::string(LANGSVR_TEST_DATA_DIR) + "/../fuzz/corpus/image/regress-exr-tile-size");
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image_float(reinterpret_cast<const uint8_t*>(found.data()), found.size(), "t.exr"),
+                                 "t.exr: corrupt or truncated EXR: the header claims 5x4 pixels in 2x33947766 tiles");
+    // A data window of 16000 x 16000 in a few hundred bytes.
+    TempDir dir;
+    ImageF f(2, 2, 1);
+    write_exr(dir.file("a.exr"), f);
+    std::string exr = read_all(dir.file("a.exr"));
+    const size_t window = exr.find(std::string("dataWindow\0box2i\0", 17));
+    REQUIRE(window != std::string::npos);
+    const int32_t box[4] = {0, 0, 15999, 15999};
+    exr.replace(window + 21, 16, reinterpret_cast<const char*>(box), 16);
+    LANGSVR_CHECK_ERROR_STATUS(decode_image_float(reinterpret_cast<const uint8_t*>(exr.data()), exr.size(), "w.exr"),
+                               Status::format_error);
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image_float(reinterpret_cast<const uint8_t*>(exr.data()), exr.size(), "w.exr"),
+                                 "w.exr: corrupt or truncated EXR: the header claims 16000x16000 pixels of 4 bytes");
+}
