@@ -163,7 +163,11 @@ std::vector<ColmapImage> parse_colmap_images_bin(const uint8_t* data, size_t siz
 
 int64_t parse_colmap_points3d_bin(const uint8_t* data, size_t size, const std::string& path) {
     ByteReader r(data, size, path);
-    return int64_t(r.get<uint64_t>("the point count"));
+    const uint64_t count = r.get<uint64_t>("the point count");
+    // Only the count is used, but it must be one the file can hold (a point takes at least 51
+    // bytes: id, xyz, rgb, error, track length); else a corrupt count would pass as the model's.
+    r.check_count(count, 8 + 3 * 8 + 3 + 8 + 8, "point");
+    return int64_t(count);
 }
 
 namespace {

@@ -62,7 +62,8 @@ std::vector<ColmapImage> parse_colmap_images_txt(const std::string& text, const 
 int64_t parse_colmap_points3d_txt(const std::string& text, const std::string& source);
 std::map<int, ColmapCamera> parse_colmap_cameras_bin(const uint8_t* data, size_t size, const std::string& source);
 std::vector<ColmapImage> parse_colmap_images_bin(const uint8_t* data, size_t size, const std::string& source);
-/// The point count stored at the start of a points3D.bin.
+/// The point count stored at the start of a points3D.bin (checked against the file's size; the
+/// points themselves are not read).
 int64_t parse_colmap_points3d_bin(const uint8_t* data, size_t size, const std::string& source);
 
 /// The ideal pinhole and distortion of a COLMAP camera. Supported: SIMPLE_PINHOLE, PINHOLE,

@@ -345,3 +345,17 @@ TEST_CASE("COLMAP in-memory parsers: each file kind from a buffer, errors naming
     CHECK(parse_colmap_points3d_txt(read_all(dir.file("points3D.txt")), "mem/points3D.txt") == 4);
     LANGSVR_CHECK_ERROR_CONTAINS(parse_colmap_cameras_txt("1 PINHOLE 40 30 1 2 3\n", "mem/cameras.txt"), "mem/cameras.txt: line 1");
 }
+
+TEST_CASE("points3D.bin: a point count the file cannot hold is refused") {
+    // A count of 2^64 - 1 in 8 bytes used to be returned as -1, the value that means "no points3D".
+    std::string bin;
+    append_le<uint64_t>(bin, ~uint64_t(0));
+    const auto* p = reinterpret_cast<const uint8_t*>(bin.data());
+    LANGSVR_CHECK_ERROR_STATUS(parse_colmap_points3d_bin(p, bin.size(), "mem/points3D.bin"), Status::format_error);
+    LANGSVR_CHECK_ERROR_CONTAINS(parse_colmap_points3d_bin(p, bin.size(), "mem/points3D.bin"),
+                                 "mem/points3D.bin: point count 18446744073709551615 does not fit");
+    std::string two;
+    append_le<uint64_t>(two, 2);
+    two.append(2 * 51, '\0');
+    CHECK(parse_colmap_points3d_bin(reinterpret_cast<const uint8_t*>(two.data()), two.size(), "mem/points3D.bin") == 2);
+}
