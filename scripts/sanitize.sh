@@ -25,7 +25,7 @@ common=(-DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_BUILD_TYPE
 case "$mode" in
   address)
     cmake -S . -B build-asan "${common[@]}" -DLANGSVR_SANITIZE=address,undefined -DLANGSVR_FUZZ=ON \
-      -DLANGSVR_FUZZ_COVERAGE=OFF -DLANGSVR_TEST_MODULES=all -DLANGSVR_SKIP_TEST_MODULES=acceptance
+      -DLANGSVR_FUZZ_COVERAGE=OFF -DLANGSVR_FUZZ_CI_SECONDS=5 -DLANGSVR_TEST_MODULES=all -DLANGSVR_SKIP_TEST_MODULES=acceptance
     cmake --build build-asan -j "$jobs"
     export ASAN_OPTIONS=detect_leaks=1:abort_on_error=0:strict_string_checks=1:detect_stack_use_after_return=1
     export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1

@@ -6,9 +6,11 @@
 #include <stb_image.h>
 #include <stb_image_write.h>
 
+#include <IexBaseExc.h>
 #include <ImfChannelList.h>
 #include <ImfFrameBuffer.h>
 #include <ImfHeader.h>
+#include <ImfIO.h>
 #include <ImfInputFile.h>
 #include <ImfOutputFile.h>
 
@@ -28,22 +30,100 @@ namespace {
 
 enum class FileKind { png, jpeg, exr, unknown };
 
-FileKind sniff(const std::vector<uint8_t>& b) {
+FileKind sniff(const uint8_t* b, size_t n) {
     // Decide by content, never by extension: stb would otherwise take random bytes for a TGA.
-    if (b.size() >= 8 && std::memcmp(b.data(), "\x89PNG\r\n\x1a\n", 8) == 0) return FileKind::png;
-    if (b.size() >= 3 && b[0] == 0xFF && b[1] == 0xD8 && b[2] == 0xFF) return FileKind::jpeg;
-    if (b.size() >= 4 && b[0] == 0x76 && b[1] == 0x2F && b[2] == 0x31 && b[3] == 0x01) return FileKind::exr;
+    if (n >= 8 && std::memcmp(b, "\x89PNG\r\n\x1a\n", 8) == 0) return FileKind::png;
+    if (n >= 3 && b[0] == 0xFF && b[1] == 0xD8 && b[2] == 0xFF) return FileKind::jpeg;
+    if (n >= 4 && b[0] == 0x76 && b[1] == 0x2F && b[2] == 0x31 && b[3] == 0x01) return FileKind::exr;
     return FileKind::unknown;
 }
 
-std::vector<uint8_t> read_image_bytes(const std::string& path, FileKind& kind) {
-    std::vector<uint8_t> bytes = read_file_bytes(path);
-    if (bytes.empty()) throw Error(Status::format_error, fmt::format("{}: empty file, not an image", path));
-    if (bytes.size() > size_t(INT_MAX)) throw Error(Status::unsupported, fmt::format("{}: image file larger than 2 GiB", path));
-    kind = sniff(bytes);
+// Two faults of stb_image 2.27 (Debian 12's libstb), found by fuzz_image, are kept away by
+// checking the JPEG's segments first:
+//  - it builds a Huffman table without checking that its 16 code counts sum to at most 256, and
+//    then writes past the table's arrays (out of bounds, into the decoder's state);
+//  - a scan may select a Huffman table that no DHT defined, and stb then decodes with the
+//    uninitialized memory of that table (an assertion in Debian's build aborts the process).
+// The walk follows the segment lengths as stb does, and between segments (in entropy-coded data)
+// it takes every 0xFF followed by a byte other than 0x00 and 0xFF as a marker, as stb's bit reader
+// does; RSTn, SOI and TEM carry no length. Bytes past the end read as 0, as in stb.
+void check_jpeg_huffman_tables(const uint8_t* p, size_t n, const std::string& source) {
+    auto at = [&](size_t i) -> unsigned { return i < n ? p[i] : 0u; };
+    auto fail = [&](const std::string& what) { throw Error(Status::format_error, fmt::format("{}: corrupt JPEG: {}", source, what)); };
+    bool defined[2][4] = {};  // [DC, AC][table id]
+    bool progressive = false;
+    size_t pos = 2;  // after SOI
+    while (pos + 1 < n) {
+        if (p[pos] != 0xFF || p[pos + 1] == 0x00 || p[pos + 1] == 0xFF) {
+            ++pos;
+            continue;
+        }
+        const uint8_t m = p[pos + 1];
+        if (m == 0xD9) return;  // EOI: stb reads no further
+        if ((m >= 0xD0 && m <= 0xD8) || m == 0x01 || pos + 3 >= n) {
+            pos += 2;
+            continue;
+        }
+        const size_t length = size_t(p[pos + 2]) << 8 | p[pos + 3];  // includes its own two bytes
+        if (m == 0xC2) progressive = true;
+        if (m == 0xC4) {
+            // Tables as stb reads them: class/id byte, 16 counts, then the sum of counts values.
+            long left = long(length) - 2;
+            size_t t = pos + 4;
+            while (left > 0) {
+                const unsigned table_class = at(t) >> 4, id = at(t) & 15;
+                int codes = 0;
+                for (size_t i = 0; i < 16; ++i) codes += int(at(t + 1 + i));
+                if (codes > 256) fail(fmt::format("a Huffman table (DHT at byte {}) declares {} codes, more than 256", pos, codes));
+                if (table_class < 2 && id < 4) defined[table_class][id] = true;
+                t += 17 + size_t(codes);
+                left -= 17 + codes;
+            }
+        }
+        if (m == 0xDA) {
+            // Ns, then per component its id and DC/AC table ids, then Ss, Se, Ah/Al. Baseline scans
+            // use both tables; progressive ones the DC table in a first DC scan (Ss = 0, Ah = 0) and
+            // the AC table in AC scans (Ss > 0), none in a DC refinement.
+            const size_t ns = at(pos + 4), after = pos + 5 + 2 * ns;
+            const unsigned ss = at(after), ah = at(after + 2) >> 4;
+            for (size_t c = 0; c < ns; ++c) {
+                const unsigned dc = at(pos + 6 + 2 * c) >> 4, ac = at(pos + 6 + 2 * c) & 15;
+                const bool uses_dc = !progressive || (ss == 0 && ah == 0), uses_ac = !progressive || ss > 0;
+                if ((uses_dc && dc < 4 && !defined[0][dc]) || (uses_ac && ac < 4 && !defined[1][ac]))
+                    fail(fmt::format("the scan at byte {} uses a Huffman table that no DHT defines", pos));
+            }
+        }
+        pos += length >= 2 ? 2 + length : 2;
+    }
+}
+
+uint32_t load_be32(const uint8_t* p) { return uint32_t(p[0]) << 24 | uint32_t(p[1]) << 16 | uint32_t(p[2]) << 8 | uint32_t(p[3]); }
+
+// stb_image 2.27 allocates a PNG chunk's declared length before reading it (an IDAT claiming
+// 1.28 GB in a 100-byte file: found by fuzz_image), so every chunk up to IEND must lie inside
+// the file first: length, type, then that many data bytes (the CRC may be cut off; stb skips it).
+void check_png_chunks(const uint8_t* p, size_t n, const std::string& source) {
+    for (size_t pos = 8; pos + 8 <= n;) {
+        const uint32_t length = load_be32(p + pos);
+        const std::string type(reinterpret_cast<const char*>(p + pos + 4), 4);
+        if (length > n - pos - 8)
+            throw Error(Status::format_error, fmt::format("{}: corrupt PNG: chunk '{}' at byte {} declares {} bytes, more than the {} left",
+                                                          source, type, pos, length, n - pos - 8));
+        if (type == "IEND") return;
+        pos += 12 + size_t(length);
+    }
+}
+
+// Checks the bytes of an encoded image and tells which decoder takes them.
+FileKind check_image_bytes(const uint8_t* data, size_t size, const std::string& source) {
+    if (size == 0) throw Error(Status::format_error, fmt::format("{}: empty file, not an image", source));
+    if (size > size_t(INT_MAX)) throw Error(Status::unsupported, fmt::format("{}: image file larger than 2 GiB", source));
+    const FileKind kind = sniff(data, size);
     if (kind == FileKind::unknown)
-        throw Error(Status::format_error, fmt::format("{}: not a PNG, JPEG or EXR image (unrecognized file signature)", path));
-    return bytes;
+        throw Error(Status::format_error, fmt::format("{}: not a PNG, JPEG or EXR image (unrecognized file signature)", source));
+    if (kind == FileKind::jpeg) check_jpeg_huffman_tables(data, size, source);
+    if (kind == FileKind::png) check_png_chunks(data, size, source);
+    return kind;
 }
 
 struct StbFree {
@@ -55,12 +135,31 @@ std::string stb_reason() {
     return r ? r : "unknown decoder error";
 }
 
+// A header may claim more pixels than the file's data can hold: stb then allocates for them and,
+// for a JPEG, decodes the missing data as zeros (found by fuzz_image: 817 bytes claiming 65289 x
+// 253 pixels took 5 s and 250 MB). Every 8x8 block of a JPEG codes its DC coefficient in at least
+// one bit, so a JPEG holds at least w*h/512 bytes; deflate expands at most 1032:1 (a 258-byte
+// match in 2 bits), so a PNG holds at least a 1032nd of its samples at their bit depth. Valid
+// files always pass.
+void check_pixels_fit_file(FileKind kind, const uint8_t* p, size_t size, int w, int h, const std::string& path) {
+    double needed = 0;  // bytes the pixels need at the least
+    if (kind == FileKind::jpeg) {
+        needed = double(w) * h / 512;
+    } else if (size >= 26) {
+        const int depth = p[24], color = p[25];  // IHDR, the first chunk (stb requires it)
+        const int samples = color == 0 || color == 3 ? 1 : color == 4 ? 2 : color == 2 ? 3 : color == 6 ? 4 : 0;
+        needed = double(w) * h * samples * depth / 8 / 1032;
+    }
+    if (needed > double(size))
+        throw Error(Status::format_error, fmt::format("{}: corrupt or truncated image: the header claims {}x{} pixels, more than "
+                                                      "its {} bytes can hold", path, w, h, size));
+}
+
 // Decodes PNG/JPEG; `sixteen` tells whether the samples are 16-bit (only 16-bit PNGs).
 template <class Fn>
-void decode_stb(const std::string& path, const std::vector<uint8_t>& bytes, Fn&& on_pixels) {
+void decode_stb(FileKind kind, const std::string& path, const uint8_t* buf, size_t size, Fn&& on_pixels) {
     int w = 0, h = 0, c = 0;
-    const auto* buf = bytes.data();
-    const int len = int(bytes.size());
+    const int len = int(size);  // check_image_bytes bounds it by INT_MAX
     if (!stbi_info_from_memory(buf, len, &w, &h, &c))
         throw Error(Status::format_error, fmt::format("{}: cannot decode image: {}", path, stb_reason()));
     if (w <= 0 || h <= 0 || c < 1 || c > 4)
@@ -68,6 +167,7 @@ void decode_stb(const std::string& path, const std::vector<uint8_t>& bytes, Fn&&
     // Checked before decoding so that a lying header cannot ask for gigabytes.
     if (w > 65535 || h > 65535 || int64_t(w) * h > (int64_t(1) << 28))
         throw Error(Status::unsupported, fmt::format("{}: image of {}x{} pixels is too large", path, w, h));
+    check_pixels_fit_file(kind, buf, size, w, h, path);
     if (stbi_is_16_bit_from_memory(buf, len)) {
         std::unique_ptr<uint16_t, StbFree> px(stbi_load_16_from_memory(buf, len, &w, &h, &c, 0));
         if (!px) throw Error(Status::format_error, fmt::format("{}: cannot decode image: {}", path, stb_reason()));
@@ -113,22 +213,187 @@ std::vector<std::string> exr_channel_order(const Imf::ChannelList& list) {
     return names;
 }
 
-ImageF read_exr(const std::string& path) {
+// An OpenEXR input stream over bytes already in memory, so the file is read once and a
+// decoder can be fed a buffer (the fuzz targets do).
+class MemoryIStream : public Imf::IStream {
+public:
+    MemoryIStream(const uint8_t* data, size_t size, const std::string& source)
+        : Imf::IStream(source.c_str()), m_data(data), m_size(size) {}
+
+    bool read(char c[], int n) override {
+        if (n < 0 || m_pos > m_size || size_t(n) > m_size - m_pos)
+            throw Iex::InputExc("unexpected end of file");  // the exception OpenEXR's own streams throw
+        std::memcpy(c, m_data + m_pos, size_t(n));
+        m_pos += size_t(n);
+        return m_pos < m_size;
+    }
+    uint64_t tellg() override { return m_pos; }
+    void seekg(uint64_t pos) override { m_pos = pos; }  // read() checks the position
+
+private:
+    const uint8_t* m_data;
+    size_t m_size;
+    uint64_t m_pos = 0;
+};
+
+uint32_t load_le32(const uint8_t* p) { return uint32_t(p[0]) | uint32_t(p[1]) << 8 | uint32_t(p[2]) << 16 | uint32_t(p[3]) << 24; }
+
+// Bytes that OpenEXR 3.1 reads for an attribute of a fixed-size type, whatever size the file
+// declares; 0 for the types it reads by the declared size (string, stringvector, floatvector,
+// idmanifest, unknown types) or by their content (chlist, preview).
+size_t exr_fixed_size(const std::string& type) {
+    static const std::pair<const char*, size_t> kFixed[] = {
+        {"box2i", 16}, {"box2f", 16}, {"chromaticities", 32}, {"compression", 1}, {"deepImageState", 1},
+        {"double", 8}, {"envmap", 1},  {"float", 4},           {"int", 4},          {"keycode", 28},
+        {"lineOrder", 1}, {"m33f", 36}, {"m33d", 72},          {"m44f", 64},        {"m44d", 128},
+        {"rational", 8}, {"tiledesc", 9}, {"timecode", 8},     {"v2i", 8},          {"v2f", 8},
+        {"v2d", 16},    {"v3i", 12},   {"v3f", 12},            {"v3d", 24}};
+    for (const auto& [name, size] : kFixed)
+        if (type == name) return size;
+    return 0;
+}
+
+// What decode_exr needs to know before OpenEXR allocates for the first part.
+struct ExrHeaderInfo {
+    bool has_data_window = false;
+    int64_t width = 0, height = 0;
+    size_t channels = 0;
+    uint64_t pixel_bytes = 0;                 // stored bytes of one pixel, all channels
+    uint64_t tile_width = 0, tile_height = 0;  // 0 for scanline files
+};
+
+// OpenEXR 3.1 allocates an attribute's declared size before it reads the value (an unknown type
+// becomes an opaque attribute of that many bytes), so a few hundred bytes could make it allocate
+// gigabytes (found by fuzz_image: 1.9 GB, seconds per input under ASan). The headers are
+// therefore walked first, following the file layout (magic, version, then per part attributes
+// of name, type name, int32 size and value, each header ended by a NUL, a multi-part list by an
+// empty header). Every declared size must fit in the bytes that remain, and must be the size
+// OpenEXR will read: it reads fixed-size types and channel lists by their content, so a
+// declared size that disagrees would make it read the following bytes differently from this walk.
+ExrHeaderInfo check_exr_header(const uint8_t* p, size_t n, const std::string& source) {
+    auto fail = [&](const std::string& what) {
+        throw Error(Status::format_error, fmt::format("{}: corrupt EXR header: {}", source, what));
+    };
+    auto c_string = [&](size_t at, const char* what) {
+        const auto* end = at < n ? static_cast<const uint8_t*>(std::memchr(p + at, 0, std::min<size_t>(n - at, 256))) : nullptr;
+        if (!end) fail(fmt::format("{} at byte {} is not a NUL-terminated name of at most 255 characters", what, at));
+        return std::string(reinterpret_cast<const char*>(p + at), size_t(end - (p + at)));
+    };
+    if (n < 8) fail("the file ends inside the version field");
+    const bool multipart = (load_le32(p + 4) & 0x1000) != 0;
+    ExrHeaderInfo info;
+    size_t pos = 8;
+    for (int part = 0;; ++part) {
+        if (pos >= n) fail("the file ends inside the header");
+        if (multipart && part > 0 && p[pos] == 0) return info;  // the empty header after the last part
+        while (p[pos] != 0) {  // attributes
+            const std::string name = c_string(pos, "an attribute name");
+            const std::string type = c_string(pos + name.size() + 1, "an attribute type");
+            const size_t size_at = pos + name.size() + type.size() + 2;
+            if (n - size_at < 4) fail(fmt::format("the file ends inside the size of attribute '{}'", name));
+            const int32_t declared = int32_t(load_le32(p + size_at));
+            const size_t value_at = size_at + 4;
+            if (declared < 0 || size_t(declared) > n - value_at)
+                fail(fmt::format("attribute '{}' ({}) declares {} bytes, more than the {} left in the file", name, type,
+                                 declared, n - value_at));
+            const size_t size = size_t(declared);
+            const uint8_t* v = p + value_at;
+            size_t reads = size;  // what OpenEXR will consume
+            if (const size_t fixed = exr_fixed_size(type)) {
+                reads = fixed;
+            } else if (type == "chlist") {  // (name NUL, int32 type, u8 linear, 3 reserved, int32 x and y sampling)..., NUL
+                size_t q = 0, count = 0;
+                while (q < size && v[q] != 0) {
+                    const auto* end = static_cast<const uint8_t*>(std::memchr(v + q, 0, std::min<size_t>(size - q, 256)));
+                    if (!end) fail(fmt::format("attribute '{}': a channel name is not NUL-terminated within 255 characters", name));
+                    const size_t type_at = size_t(end - v) + 1;
+                    const uint32_t pixel_type = type_at + 4 <= size ? load_le32(v + type_at) : 0;
+                    if (part == 0) info.pixel_bytes += pixel_type == 1 ? 2 : 4;  // HALF, else UINT or FLOAT
+                    q = type_at + 16;
+                    ++count;
+                }
+                reads = q + 1;  // past the list's final NUL
+                if (part == 0) info.channels = count;
+            } else if (type == "preview") {  // uint32 width, uint32 height, width x height RGBA
+                const uint64_t pixels = size >= 8 ? uint64_t(load_le32(v)) * load_le32(v + 4) : 0;
+                reads = size >= 8 && pixels <= (size - 8) / 4 ? 8 + 4 * size_t(pixels) : size + 1;
+            }
+            if (reads != size) fail(fmt::format("attribute '{}' ({}) declares {} bytes, but its value takes a different size", name, type, size));
+            if (part == 0 && name == "tiles" && type == "tiledesc") {
+                info.tile_width = load_le32(v);
+                info.tile_height = load_le32(v + 4);
+            }
+            if (part == 0 && name == "dataWindow" && type == "box2i") {
+                info.has_data_window = true;
+                info.width = int64_t(int32_t(load_le32(v + 8))) - int32_t(load_le32(v)) + 1;
+                info.height = int64_t(int32_t(load_le32(v + 12))) - int32_t(load_le32(v + 4)) + 1;
+            }
+            pos = value_at + size;
+            if (pos >= n) fail("the file ends inside the header");
+        }
+        ++pos;  // the NUL ending this header
+        if (!multipart) return info;
+    }
+}
+
+// Largest EXR decoded, width x height x channels: 1 GiB of floats.
+constexpr int64_t kMaxExrValues = int64_t(1) << 28;
+// At most how many times its compressed size an EXR's pixel data can expand: OpenEXR's strongest
+// case is a flat channel that DWA compresses with RLE (at most 64:1) and then zlib (at most
+// 1032:1), about 66000:1; twice that leaves room.
+constexpr double kMaxExrExpansion = double(1 << 17);
+
+ImageF decode_exr(const uint8_t* data, size_t size, const std::string& path) {
+    // Sizes are checked on the walked header before OpenEXR allocates anything for them.
+    const ExrHeaderInfo info = check_exr_header(data, size, path);
+    if (info.has_data_window && (info.width <= 0 || info.height <= 0 || info.width > 65535 || info.height > 65535))
+        throw Error(Status::format_error, fmt::format("{}: invalid EXR data window {}x{}", path, info.width, info.height));
+    if (info.width * info.height * int64_t(info.channels) > kMaxExrValues)
+        throw Error(Status::unsupported, fmt::format("{}: EXR image of {}x{} pixels and {} channels is too large", path,
+                                                     info.width, info.height, info.channels));
+    // OpenEXR allocates for the claimed image and tiles (line and tile buffers) before it reads
+    // any pixel, so a short file claiming a large image or huge tiles is refused here (found by
+    // fuzz_image: 423 bytes with 2 x 33947766 tiles made it allocate 543 MB).
+    const double image_bytes = double(info.width) * double(info.height) * double(info.pixel_bytes);
+    const double tile_bytes = double(info.tile_width) * double(info.tile_height) * double(info.pixel_bytes);
+    if (std::max(image_bytes, tile_bytes) > kMaxExrExpansion * double(size))
+        throw Error(Status::format_error,
+                    fmt::format("{}: corrupt or truncated EXR: the header claims {}x{} pixels{} of {} bytes, more than its {} bytes "
+                                "can hold", path, info.width, info.height,
+                                info.tile_width ? fmt::format(" in {}x{} tiles", info.tile_width, info.tile_height) : "",
+                                info.pixel_bytes, size));
     try {
-        Imf::InputFile file(path.c_str());
+        MemoryIStream stream(data, size, path);
+        Imf::InputFile file(stream);
         const Imath::Box2i dw = file.header().dataWindow();
         const int64_t w = int64_t(dw.max.x) - dw.min.x + 1, h = int64_t(dw.max.y) - dw.min.y + 1;
         if (w <= 0 || h <= 0 || w > 65535 || h > 65535)
             throw Error(Status::format_error, fmt::format("{}: invalid EXR data window {}x{}", path, w, h));
         const auto names = exr_channel_order(file.header().channels());
         if (names.empty()) throw Error(Status::format_error, fmt::format("{}: EXR file has no channels", path));
-        ImageF img(int(w), int(h), int(names.size()));
-        Imf::FrameBuffer fb;
+        if (w * h * int64_t(names.size()) > kMaxExrValues)
+            throw Error(Status::unsupported, fmt::format("{}: EXR image of {}x{} pixels and {} channels is too large", path, w, h,
+                                                         names.size()));
+        // Read in strips of about 16 MB, so that the image grows only as its pixels are decoded:
+        // a small file whose header claims a large image fails at its first missing strip.
+        ImageF img;
+        img.width = int(w);
+        img.height = int(h);
+        img.channels = int(names.size());
+        const size_t row = size_t(w) * names.size();
+        const int64_t strip = int64_t(std::max<size_t>(1, (size_t(1) << 22) / row));
         const size_t xs = sizeof(float) * names.size(), ys = xs * size_t(w);
-        for (size_t c = 0; c < names.size(); ++c)
-            fb.insert(names[c], Imf::Slice::Make(Imf::FLOAT, img.data.data() + c, dw, xs, ys));
-        file.setFrameBuffer(fb);
-        file.readPixels(dw.min.y, dw.max.y);
+        for (int64_t y0 = dw.min.y; y0 <= dw.max.y; y0 += strip) {
+            const int64_t y1 = std::min<int64_t>(y0 + strip - 1, dw.max.y);
+            const size_t first = img.data.size();
+            img.data.resize(first + size_t(y1 - y0 + 1) * row);
+            const Imath::Box2i window(Imath::V2i(dw.min.x, int(y0)), Imath::V2i(dw.max.x, int(y1)));
+            Imf::FrameBuffer fb;
+            for (size_t c = 0; c < names.size(); ++c)
+                fb.insert(names[c], Imf::Slice::Make(Imf::FLOAT, img.data.data() + first + c, window, xs, ys));
+            file.setFrameBuffer(fb);
+            file.readPixels(int(y0), int(y1));
+        }
         return img;
     } catch (const Error&) {
         throw;
@@ -147,13 +412,12 @@ void check_image(const std::string& path, int w, int h, int c, size_t size, cons
 
 }  // namespace
 
-Image8 read_image8(const std::string& path) {
-    FileKind kind{};
-    const auto bytes = read_image_bytes(path, kind);
+Image8 decode_image8(const uint8_t* data, size_t size, const std::string& source) {
+    const FileKind kind = check_image_bytes(data, size, source);
     if (kind == FileKind::exr)
-        throw Error(Status::unsupported, fmt::format("{}: EXR holds float data; read it with read_image_float", path));
+        throw Error(Status::unsupported, fmt::format("{}: EXR holds float data; read it with read_image_float", source));
     Image8 img;
-    decode_stb(path, bytes, [&](int w, int h, int c, const uint8_t* p8, const uint16_t* p16) {
+    decode_stb(kind, source, data, size, [&](int w, int h, int c, const uint8_t* p8, const uint16_t* p16) {
         img = Image8(w, h, c);
         const size_t n = img.data.size();
         if (p8) {
@@ -166,12 +430,11 @@ Image8 read_image8(const std::string& path) {
     return img;
 }
 
-ImageF read_image_float(const std::string& path) {
-    FileKind kind{};
-    const auto bytes = read_image_bytes(path, kind);
-    if (kind == FileKind::exr) return read_exr(path);
+ImageF decode_image_float(const uint8_t* data, size_t size, const std::string& source) {
+    const FileKind kind = check_image_bytes(data, size, source);
+    if (kind == FileKind::exr) return decode_exr(data, size, source);
     ImageF img;
-    decode_stb(path, bytes, [&](int w, int h, int c, const uint8_t* p8, const uint16_t* p16) {
+    decode_stb(kind, source, data, size, [&](int w, int h, int c, const uint8_t* p8, const uint16_t* p16) {
         img = ImageF(w, h, c);
         const size_t n = img.data.size();
         if (p8) {
@@ -181,6 +444,16 @@ ImageF read_image_float(const std::string& path) {
         }
     });
     return img;
+}
+
+Image8 read_image8(const std::string& path) {
+    const std::vector<uint8_t> bytes = read_file_bytes(path);
+    return decode_image8(bytes.data(), bytes.size(), path);
+}
+
+ImageF read_image_float(const std::string& path) {
+    const std::vector<uint8_t> bytes = read_file_bytes(path);
+    return decode_image_float(bytes.data(), bytes.size(), path);
 }
 
 void write_png(const std::string& path, const Image8& image) {

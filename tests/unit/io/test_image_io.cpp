@@ -210,3 +210,229 @@ TEST_CASE("composite_rgba") {
     CHECK(composite_rgba(ga, 0.0f).data == std::vector<uint8_t>{200, 200, 200});
     CHECK_THROWS_AS(composite_rgba(pattern_image(2, 2, 3), 1.0f), Error);
 }
+
+TEST_CASE("decode_image8 / decode_image_float read from memory what read_image* read from a file") {
+    TempDir dir;
+    const Image8 img = pattern_image(5, 4, 3, 2);
+    write_png(dir.file("a.png"), img);
+    const std::string png = read_all(dir.file("a.png"));
+    const auto* p = reinterpret_cast<const uint8_t*>(png.data());
+    CHECK(decode_image8(p, png.size(), "mem.png").data == img.data);
+    CHECK(decode_image_float(p, png.size(), "mem.png").data == read_image_float(dir.file("a.png")).data);
+
+    ImageF f(3, 2, 1);
+    for (size_t i = 0; i < f.data.size(); ++i) f.data[i] = float(i) - 2.5f;
+    write_exr(dir.file("a.exr"), f);
+    const std::string exr = read_all(dir.file("a.exr"));
+    const auto* e = reinterpret_cast<const uint8_t*>(exr.data());
+    CHECK(decode_image_float(e, exr.size(), "mem.exr").data == f.data);
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image8(e, exr.size(), "mem.exr"), "mem.exr");
+    // Cut short, the EXR decoder's error names the source.
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image_float(e, exr.size() - 10, "mem.exr"), "mem.exr");
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image8(p, 0, "mem.png"), "empty");
+}
+
+TEST_CASE("a JPEG Huffman table of more than 256 codes is refused before stb builds it") {
+    // Found by fuzz_image (tests/fuzz/corpus/image/regress-jpeg-dht-overflow): stb_image 2.27
+    // writes past its Huffman arrays for such a table. Valid JPEGs, DHT tables included, still read.
+    TempDir dir;
+    const Image8 img = pattern_image(16, 8, 3, 1);
+    const std::string path = dir.file("a.jpg");
+    REQUIRE(stbi_write_jpg(path.c_str(), 16, 8, 3, img.data.data(), 90));
+    std::string jpeg = read_all(path);
+    const auto* p = reinterpret_cast<const uint8_t*>(jpeg.data());
+    CHECK(decode_image8(p, jpeg.size(), "a.jpg").width == 16);
+    const size_t dht = jpeg.find("\xFF\xC4");
+    REQUIRE(dht != std::string::npos);
+    for (size_t i = 0; i < 16; ++i) jpeg[dht + 5 + i] = char(0x20);  // 16 x 32 = 512 codes
+    p = reinterpret_cast<const uint8_t*>(jpeg.data());
+    LANGSVR_CHECK_ERROR_STATUS(decode_image8(p, jpeg.size(), "a.jpg"), Status::format_error);
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image8(p, jpeg.size(), "a.jpg"), "a.jpg: corrupt JPEG: a Huffman table");
+    // A DHT between the scans of a progressive file is reached through the entropy-coded data.
+    const char sos[] = "\xFF\xDA\x00\x08\x01\x01\x00\x00\x3F\x00" "\x12\x34\xFF\x00\x56" "\xFF\xC4\x00\x13\x00";
+    const std::string tail = std::string(sos, sizeof sos - 1) + std::string(16, '\x11') + "\xFF\xD9";
+    std::string progressive = read_all(path);
+    progressive.resize(progressive.size() - 2);  // drop EOI
+    progressive += tail;
+    p = reinterpret_cast<const uint8_t*>(progressive.data());
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image8(p, progressive.size(), "b.jpg"), "Huffman table");
+}
+
+TEST_CASE("an EXR attribute larger than the file is refused before OpenEXR allocates it") {
+    // Found by fuzz_image (tests/fuzz/corpus/image/regress-exr-attribute-size): OpenEXR allocated
+    // an unknown attribute's declared 1.9 GB before finding that the file ends.
+    TempDir dir;
+    ImageF f(2, 2, 1);
+    f.data = {1, 2, 3, 4};
+    write_exr(dir.file("a.exr"), f);
+    const std::string exr = read_all(dir.file("a.exr"));
+    auto with_attribute = [&](int32_t declared, const std::string& value) {
+        // append rather than operator+: GCC 12 gives a false -Wrestrict warning on the latter.
+        std::string s = exr.substr(0, 8);
+        s.append("junk\0mystery\0", 13);
+        s.append(reinterpret_cast<const char*>(&declared), 4);
+        s.append(value);
+        s.append(exr, 8, std::string::npos);
+        return s;
+    };
+    CHECK(decode_image_float(reinterpret_cast<const uint8_t*>(exr.data()), exr.size(), "ok.exr").data == f.data);
+    const std::string huge = with_attribute(0x70000000, "abc");
+    const auto* p = reinterpret_cast<const uint8_t*>(huge.data());
+    LANGSVR_CHECK_ERROR_STATUS(decode_image_float(p, huge.size(), "bad.exr"), Status::format_error);
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image_float(p, huge.size(), "bad.exr"),
+                                 "bad.exr: corrupt EXR header: attribute 'junk' (mystery) declares 1879048192 bytes");
+    const std::string negative = with_attribute(-5, "");
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image_float(reinterpret_cast<const uint8_t*>(negative.data()), negative.size(), "bad.exr"),
+                                 "declares -5 bytes");
+    // Cut inside the header: named as such, not passed to OpenEXR.
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image_float(reinterpret_cast<const uint8_t*>(exr.data()), 20, "cut.exr"),
+                                 "cut.exr: corrupt EXR header");
+}
+
+TEST_CASE("a PNG chunk longer than the file is refused before stb allocates it") {
+    // Found by fuzz_image (tests/fuzz/corpus/image/regress-png-chunk-length): an IDAT claiming
+    // 1.28 GB in a 100-byte file made stb allocate that much before reading it.
+    TempDir dir;
+    write_png(dir.file("a.png"), pattern_image(5, 7, 4, 3));
+    std::string png = read_all(dir.file("a.png"));
+    const size_t idat = png.find("IDAT") - 4;
+    const std::string good = png;
+    png[idat] = '\x4c';  // length 0x4c......
+    const auto* p = reinterpret_cast<const uint8_t*>(png.data());
+    LANGSVR_CHECK_ERROR_STATUS(decode_image8(p, png.size(), "big.png"), Status::format_error);
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image8(p, png.size(), "big.png"), "big.png: corrupt PNG: chunk 'IDAT' at byte 33 declares");
+    // Data after IEND, and a missing final CRC, are left to stb as before.
+    const std::string tail = good + "trailing bytes";
+    CHECK(decode_image8(reinterpret_cast<const uint8_t*>(tail.data()), tail.size(), "a.png").width == 5);
+    CHECK(decode_image8(reinterpret_cast<const uint8_t*>(good.data()), good.size() - 4, "a.png").width == 5);
+}
+
+TEST_CASE("an EXR attribute whose declared size differs from what OpenEXR reads is refused") {
+    // Found by fuzz_image (tests/fuzz/corpus/image/regress-exr-chlist-size): OpenEXR reads a channel
+    // list by its content, not its declared size, so it read the rest of that value as further
+    // attributes, one of them an opaque attribute of a gigabyte.
+    TempDir dir;
+    ImageF f(3, 2, 1);
+    write_exr(dir.file("a.exr"), f);
+    std::string exr = read_all(dir.file("a.exr"));
+    const size_t chlist = exr.find("chlist");
+    REQUIRE(chlist != std::string::npos);
+    exr[chlist + 7] = char(exr[chlist + 7] + 4);  // the declared size of the channel list, 4 bytes too many
+    const auto* p = reinterpret_cast<const uint8_t*>(exr.data());
+    LANGSVR_CHECK_ERROR_STATUS(decode_image_float(p, exr.size(), "a.exr"), Status::format_error);
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image_float(p, exr.size(), "a.exr"),
+                                 "a.exr: corrupt EXR header: attribute 'channels' (chlist) declares");
+    // A fixed-size attribute declaring another size: compression is one byte.
+    exr = read_all(dir.file("a.exr"));
+    const size_t compression = exr.find("compression\0compression", 0, 24);
+    REQUIRE(compression != std::string::npos);
+    exr[compression + 24] = 2;
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image_float(reinterpret_cast<const uint8_t*>(exr.data()), exr.size(), "a.exr"),
+                                 "attribute 'compression' (compression) declares 2 bytes");
+}
+
+TEST_CASE("EXR images are read in strips: rows across strip boundaries are in place") {
+    TempDir dir;
+    ImageF f(4096, 1030, 1);  // strips of 1024 rows at this width
+    for (size_t i = 0; i < f.data.size(); ++i) f.data[i] = float(i % 9973) + float(i / 4096) * 0.5f;
+    write_exr(dir.file("tall.exr"), f);
+    const ImageF back = read_image_float(dir.file("tall.exr"));
+    CHECK(back.width == 4096);
+    CHECK(back.height == 1030);
+    CHECK(back.data == f.data);
+}
+
+TEST_CASE("a JPEG scan that selects an undefined Huffman table is refused") {
+    // Found by fuzz_image (tests/fuzz/corpus/image/regress-jpeg-undefined-huffman): stb decoded
+    // with the uninitialized memory of the missing table, and an assertion in Debian's libstb
+    // build aborted the process, depending on what that memory held.
+    TempDir dir;
+    const Image8 img = pattern_image(8, 8, 3, 5);
+    const std::string path = dir.file("a.jpg");
+    REQUIRE(stbi_write_jpg(path.c_str(), 8, 8, 3, img.data.data(), 90));
+    std::string jpeg = read_all(path);
+    const size_t sos = jpeg.find("\xFF\xDA");
+    REQUIRE(sos != std::string::npos);
+    jpeg[sos + 6] = char(0x22);  // component 1: DC and AC table 2, never defined
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image8(reinterpret_cast<const uint8_t*>(jpeg.data()), jpeg.size(), "a.jpg"),
+                                 "a.jpg: corrupt JPEG: the scan at byte");
+
+    // Progressive: a first DC scan needs only its DC table; the AC table may come later, before
+    // the AC scan that uses it.
+    auto bytes = [](std::initializer_list<int> v) {
+        std::string out;
+        for (int b : v) out.push_back(char(b));
+        return out;
+    };
+    const std::string counts = bytes({1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0}) + bytes({0});  // one 1-bit code
+    const std::string dht_dc = bytes({0xFF, 0xC4, 0x00, 0x14, 0x00}) + counts, dht_ac = bytes({0xFF, 0xC4, 0x00, 0x14, 0x10}) + counts;
+    const std::string sof2 = bytes({0xFF, 0xC2, 0x00, 0x0B, 0x08, 0x00, 0x08, 0x00, 0x08, 0x01, 0x01, 0x11, 0x00});
+    const std::string dc_scan = bytes({0xFF, 0xDA, 0x00, 0x08, 0x01, 0x01, 0x00, 0x00, 0x00, 0x00, 0x00});
+    const std::string ac_scan = bytes({0xFF, 0xDA, 0x00, 0x08, 0x01, 0x01, 0x00, 0x01, 0x3F, 0x00, 0x00});
+    auto message = [](const std::string& s) {
+        try {
+            decode_image8(reinterpret_cast<const uint8_t*>(s.data()), s.size(), "p.jpg");
+        } catch (const Error& e) {
+            return std::string(e.what());
+        }
+        return std::string();
+    };
+    const std::string soi = bytes({0xFF, 0xD8}), eoi = bytes({0xFF, 0xD9});
+    CHECK(message(soi + sof2 + dht_dc + dc_scan + dht_ac + ac_scan + eoi).find("Huffman table") == std::string::npos);
+    CHECK(message(soi + sof2 + dht_dc + dc_scan + ac_scan + dht_ac + eoi).find("uses a Huffman table that no DHT defines") !=
+          std::string::npos);
+}
+
+TEST_CASE("a PNG or JPEG header claiming more pixels than the file can hold is refused") {
+    // Found by fuzz_image (tests/fuzz/corpus/image/regress-jpeg-claimed-size): 817 bytes claiming
+    // 65289 x 253 pixels, which stb decoded from zeros in 5 s and 250 MB.
+    TempDir dir;
+    const Image8 img = pattern_image(16, 8, 3, 2);
+    REQUIRE(stbi_write_jpg(dir.file("a.jpg").c_str(), 16, 8, 3, img.data.data(), 90));
+    std::string jpeg = read_all(dir.file("a.jpg"));
+    const size_t sof = jpeg.find("\xFF\xC0");
+    REQUIRE(sof != std::string::npos);
+    jpeg[sof + 5] = char(0x30);  // height 0x3008 = 12296
+    jpeg[sof + 7] = char(0x30);  // width 0x3010
+    LANGSVR_CHECK_ERROR_STATUS(decode_image8(reinterpret_cast<const uint8_t*>(jpeg.data()), jpeg.size(), "a.jpg"),
+                               Status::format_error);
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image8(reinterpret_cast<const uint8_t*>(jpeg.data()), jpeg.size(), "a.jpg"),
+                                 "a.jpg: corrupt or truncated image: the header claims 12304x12296 pixels");
+
+    write_png(dir.file("a.png"), img);
+    std::string png = read_all(dir.file("a.png"));
+    png[18] = char(0x10);  // IHDR width 0x1000 (stb skips the CRC)
+    png[19] = 0;
+    png[22] = char(0x10);  // height 0x1000
+    png[23] = 0;
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image8(reinterpret_cast<const uint8_t*>(png.data()), png.size(), "a.png"),
+                                 "a.png: corrupt or truncated image: the header claims 4096x4096 pixels");
+
+    // Flat images compress far, but never beyond what deflate and JPEG can do.
+    const Image8 flat(2000, 1500, 1, 77);
+    write_png(dir.file("flat.png"), flat);
+    CHECK(read_image8(dir.file("flat.png")).data == flat.data);
+    REQUIRE(stbi_write_jpg(dir.file("flat.jpg").c_str(), 2000, 1500, 1, flat.data.data(), 10));
+    CHECK(read_image8(dir.file("flat.jpg")).width == 2000);
+}
+
+TEST_CASE("an EXR header claiming more pixels or larger tiles than the file can hold is refused") {
+    // Found by fuzz_image (tests/fuzz/corpus/image/regress-exr-tile-size): 423 bytes declaring
+    // 2 x 33947766 tiles made OpenEXR allocate 543 MB of tile buffers.
+    const std::string found = read_all(std::string(LANGSVR_TEST_DATA_DIR) + "/../fuzz/corpus/image/regress-exr-tile-size");
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image_float(reinterpret_cast<const uint8_t*>(found.data()), found.size(), "t.exr"),
+                                 "t.exr: corrupt or truncated EXR: the header claims 5x4 pixels in 2x33947766 tiles");
+    // A data window of 16000 x 16000 in a few hundred bytes.
+    TempDir dir;
+    ImageF f(2, 2, 1);
+    write_exr(dir.file("a.exr"), f);
+    std::string exr = read_all(dir.file("a.exr"));
+    const size_t window = exr.find(std::string("dataWindow\0box2i\0", 17));
+    REQUIRE(window != std::string::npos);
+    const int32_t box[4] = {0, 0, 15999, 15999};
+    exr.replace(window + 21, 16, reinterpret_cast<const char*>(box), 16);
+    LANGSVR_CHECK_ERROR_STATUS(decode_image_float(reinterpret_cast<const uint8_t*>(exr.data()), exr.size(), "w.exr"),
+                               Status::format_error);
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image_float(reinterpret_cast<const uint8_t*>(exr.data()), exr.size(), "w.exr"),
+                                 "w.exr: corrupt or truncated EXR: the header claims 16000x16000 pixels of 4 bytes");
+}
