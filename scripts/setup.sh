@@ -4,7 +4,8 @@
 # Run as root (or with sudo) on a fresh Debian 12 machine; as another user it only reports.
 set -euo pipefail
 
-# clang and libclang-rt-14-dev (libFuzzer's runtime) build the fuzz targets (scripts/fuzz.sh).
+# clang and libclang-rt-14-dev (the sanitizer and libFuzzer runtimes) build the sanitized test trees and
+# the fuzz targets (scripts/sanitize.sh, scripts/fuzz.sh).
 packages=(cmake g++ make pkg-config libeigen3-dev libfmt-dev nlohmann-json3-dev libopenexr-dev libimath-dev
           libtinygltf-dev libstb-dev doctest-dev zlib1g-dev python3 python3-numpy clang libclang-rt-14-dev)
 
