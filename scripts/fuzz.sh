@@ -85,12 +85,11 @@ for t in "${targets[@]}"; do
   [ "$max_time" = 0 ] || args+=(-max_total_time="$max_time")
   [ -f "tests/fuzz/$t.dict" ] && args+=(-dict="$root/tests/fuzz/$t.dict")
   echo "== fuzz_$t: $runs executions ($jobs job(s) of $per_job, $workers at a time), logs in $dir"
-  start=$(date +%s)
+  start=$(date +%s.%N)
   rc=0
   # With -jobs, libFuzzer writes each job's output to fuzz-<job>.log in the working folder.
   (cd "$dir" && "$exe" "${args[@]}" "${extra[@]}" "$dir/corpus" "$root/tests/fuzz/corpus/$t" > fuzz.log 2>&1) || rc=$?
-  seconds=$(( $(date +%s) - start ))
-  [ "$seconds" -gt 0 ] || seconds=1
+  seconds=$(awk -v a="$start" -v b="$(date +%s.%N)" 'BEGIN {print b - a}')
   execs=$(cat "$dir"/fuzz-*.log 2>/dev/null | sed -n 's/^stat::number_of_executed_units: *//p' | awk '{s += $1} END {print s + 0}')
   job_rate=$(cat "$dir"/fuzz-*.log 2>/dev/null | sed -n 's/^stat::average_exec_per_sec: *//p' | awk '{s += $1; n++} END {print n ? int(s / n) : 0}')
   cov=$(cat "$dir"/fuzz-*.log 2>/dev/null | grep -o 'cov: [0-9]*' | awk '{if ($2 > m) m = $2} END {print m + 0}')
@@ -98,7 +97,7 @@ for t in "${targets[@]}"; do
   failures=$(find "$dir/artifacts" -type f \( -name 'crash-*' -o -name 'leak-*' -o -name 'timeout-*' -o -name 'oom-*' \) | wc -l)
   corpus=$(find "$dir/corpus" -type f | wc -l)
   line=$(printf '%-16s %12s execs  %8s exec/s per job  %8s exec/s total  cov %6s  ft %6s  new corpus %5s  failing inputs %s' \
-         "$t" "$execs" "$job_rate" "$(( execs / seconds ))" "$cov" "$ft" "$corpus" "$failures")
+         "$t" "$execs" "$job_rate" "$(awk -v e="$execs" -v s="$seconds" 'BEGIN {print int(e / s)}')" "$cov" "$ft" "$corpus" "$failures")
   if [ "$failures" -gt 0 ] || [ "$rc" -ne 0 ]; then
     status=1
     line="$line  FAILED (exit code $rc; inputs in $dir/artifacts)"

@@ -23,7 +23,7 @@ endif()
 
 # Target name suffix = source file fuzz_<name>.cpp = corpus folder corpus/<name> (= <name>.dict).
 set(LANGSVR_FUZZ_TARGETS lsvr transforms_json colmap_text colmap_binary npy safetensors ovs_label image)
-set(LANGSVR_FUZZ_CI_RUNS 20000 CACHE STRING "CTest fuzz_* runs: new executions after the seed corpus")
+set(LANGSVR_FUZZ_CI_RUNS 200000 CACHE STRING "CTest fuzz_* runs: new executions after the seed corpus")
 set(LANGSVR_FUZZ_CI_SECONDS 15 CACHE STRING "CTest fuzz_* runs: time limit of each, in seconds")
 
 foreach(name ${LANGSVR_FUZZ_TARGETS})
