@@ -4,7 +4,7 @@
 #include <cstdint>
 #include <map>
 
-#include "fuzz_common.h"
+#include "fuzz_colmap_common.h"
 #include "langsvr/io/colmap.h"
 
 using namespace langsvr;
@@ -13,14 +13,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     const char* source = "fuzz-input/sparse/0/model.bin";
     const std::initializer_list<Status> allowed = {Status::format_error, Status::unsupported};
     std::map<int, ColmapCamera> cameras;
-    if (fuzz::parses(source, allowed, [&] { cameras = parse_colmap_cameras_bin(data, size, source); }))
-        for (const auto& entry : cameras) {
-            const ColmapCamera& cam = entry.second;
-            Camera pinhole;
-            Distortion distortion;
-            fuzz::parses(source, allowed, [&] { colmap_camera_to_pinhole(cam, source, pinhole, distortion); });
-            fuzz::touch(size_t(cam.id) + cam.params.size());
-        }
+    if (fuzz::parses(source, allowed, [&] { cameras = parse_colmap_cameras_bin(data, size, source); })) fuzz::convert_cameras(cameras, source, allowed);
     fuzz::parses(source, allowed, [&] { fuzz::touch(parse_colmap_images_bin(data, size, source).size()); });
     fuzz::parses(source, allowed, [&] { fuzz::touch(size_t(parse_colmap_points3d_bin(data, size, source))); });
     return 0;

@@ -5,7 +5,7 @@
 #include <map>
 #include <string>
 
-#include "fuzz_common.h"
+#include "fuzz_colmap_common.h"
 #include "langsvr/io/colmap.h"
 
 using namespace langsvr;
@@ -15,14 +15,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     const std::string text(reinterpret_cast<const char*>(data), size);
     const std::initializer_list<Status> allowed = {Status::format_error, Status::unsupported};
     std::map<int, ColmapCamera> cameras;
-    if (fuzz::parses(source, allowed, [&] { cameras = parse_colmap_cameras_txt(text, source); }))
-        for (const auto& entry : cameras) {
-            const ColmapCamera& cam = entry.second;
-            Camera pinhole;
-            Distortion distortion;
-            fuzz::parses(source, allowed, [&] { colmap_camera_to_pinhole(cam, source, pinhole, distortion); });
-            fuzz::touch(size_t(cam.id) + cam.params.size());
-        }
+    if (fuzz::parses(source, allowed, [&] { cameras = parse_colmap_cameras_txt(text, source); })) fuzz::convert_cameras(cameras, source, allowed);
     fuzz::parses(source, allowed, [&] { fuzz::touch(parse_colmap_images_txt(text, source).size()); });
     fuzz::parses(source, allowed, [&] { fuzz::touch(size_t(parse_colmap_points3d_txt(text, source))); });
     return 0;
