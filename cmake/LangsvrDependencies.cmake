@@ -20,6 +20,21 @@ langsvr_require_package(OpenEXR libopenexr-dev CONFIG)
 langsvr_require_package(TinyGLTF libtinygltf-dev CONFIG)
 # zlib reads CLIP's gzip'd BPE merge list (src/language/clip_tokenizer.cpp).
 langsvr_require_package(ZLIB zlib1g-dev)
+# cpp-httplib serves the viewer (`langsvr serve`). Debian ships it compiled (libcpp-httplib.so, with
+# TLS and compression), so its compile definitions come from its pkg-config file.
+if(LANGSVR_BUILD_TOOLS)
+  find_package(PkgConfig QUIET)
+  if(PkgConfig_FOUND)
+    pkg_check_modules(LANGSVR_HTTPLIB QUIET IMPORTED_TARGET cpp-httplib)
+  endif()
+  if(NOT LANGSVR_HTTPLIB_FOUND)
+    message(FATAL_ERROR
+      "langsvr: dependency 'cpp-httplib' not found. Install the Debian package 'libcpp-httplib-dev' "
+      "(apt-get install libcpp-httplib-dev pkg-config), or run scripts/setup.sh as root.")
+  endif()
+  add_library(langsvr_httplib INTERFACE)
+  target_link_libraries(langsvr_httplib INTERFACE PkgConfig::LANGSVR_HTTPLIB)
+endif()
 if(LANGSVR_BUILD_TESTS)
   langsvr_require_package(doctest doctest-dev CONFIG)
 endif()

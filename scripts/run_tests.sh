@@ -4,7 +4,8 @@
 # this through .ci/run). Three builds (docs/testing.md):
 #   1. Release (build/): the end-to-end reconstruction target and the language module (whose
 #      default-size autoencoder training is too slow instrumented), the C ABI, the Python
-#      binding and the installed package; the tools, benchmarks and examples are compiled.
+#      binding, the installed package and the viewer in headless Chromium; the tools,
+#      benchmarks and examples are compiled.
 #   2. ASan + UBSan (build-asan/, scripts/sanitize.sh address): every other test module, the
 #      C ABI tests again, and a short run of every fuzz target.
 #   3. TSan (build-tsan/, scripts/sanitize.sh thread): the concurrent-query test.
@@ -15,7 +16,7 @@ cd "$(dirname "$0")/.."
 release_only=0
 [ "${1:-}" = "--release-only" ] && release_only=1
 
-scripts/setup.sh
+scripts/setup.sh --tests
 start=$(date +%s)
 if [ $release_only = 1 ]; then
   scripts/build.sh -DLANGSVR_BUILD_TESTS=ON -DLANGSVR_TEST_MODULES=all

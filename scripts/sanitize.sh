@@ -31,7 +31,7 @@ case "$mode" in
     export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
     export LANGSVR_CLI="$PWD/build-asan/tools/langsvr"
     cd build-asan
-    ctest --output-on-failure --timeout 1200 -j "$jobs" -E '^(acceptance|package|python)$'
+    ctest --output-on-failure --timeout 1200 -j "$jobs" -E '^(acceptance|package|python|viewer_e2e)$'
     ;;
   thread)
     cmake -S . -B build-tsan "${common[@]}" -DLANGSVR_SANITIZE=thread "-DLANGSVR_TEST_MODULES=concurrency"

@@ -5,7 +5,7 @@
 # Tests that read ../shared (real datasets, CLIP data) find it here; they skip when it is absent.
 set(LANGSVR_SHARED_DIR "${CMAKE_SOURCE_DIR}/../shared" CACHE PATH "The project's shared/ folder")
 
-add_library(langsvr_test_support STATIC support/test_main.cpp support/test_support.cpp)
+add_library(langsvr_test_support STATIC support/test_main.cpp support/test_support.cpp support/test_scenes.cpp)
 target_link_libraries(langsvr_test_support PUBLIC langsvr_core doctest::doctest fmt::fmt)
 target_include_directories(langsvr_test_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/support
                            ${CMAKE_SOURCE_DIR}/src)
@@ -51,6 +51,11 @@ foreach(module cli crash)
   endif()
 endforeach()
 
+# The CLI tests talk to `langsvr serve` over HTTP.
+if(TARGET test_cli AND TARGET langsvr_httplib)
+  target_link_libraries(test_cli PRIVATE langsvr_httplib)
+endif()
+
 # The concurrency test queries one scene from many threads through the C ABI (the shared
 # library) as well as through the C++ core.
 if(TARGET test_concurrency)
@@ -76,4 +81,16 @@ if(LANGSVR_SYSTEM_PYTHON)
   add_test(NAME python
            COMMAND ${LANGSVR_SYSTEM_PYTHON} -m unittest discover -s ${CMAKE_SOURCE_DIR}/bindings/python/tests -v)
   set_tests_properties(python PROPERTIES ENVIRONMENT "LANGSVR_LIBRARY=$<TARGET_FILE:langsvr>" TIMEOUT 600)
+endif()
+
+# The viewer end to end in headless Chromium (tests/e2e, docs/viewer.md): `langsvr train --serve`
+# and `langsvr serve` driven by playwright-core. It needs node, Debian's chromium and
+# tests/e2e/node_modules (scripts/setup.sh --tests installs them) and is skipped (exit code 77,
+# with the reason) without them. Screenshots land in <build>/test-artifacts/viewer.
+find_program(LANGSVR_NODE node)
+if(TARGET langsvr_cli AND LANGSVR_NODE)
+  add_test(NAME viewer_e2e
+           COMMAND ${LANGSVR_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/e2e/viewer_e2e.mjs --langsvr $<TARGET_FILE:langsvr_cli>
+                   --work ${CMAKE_CURRENT_BINARY_DIR}/e2e-work --artifacts ${CMAKE_BINARY_DIR}/test-artifacts/viewer)
+  set_tests_properties(viewer_e2e PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 900)
 endif()

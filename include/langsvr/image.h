@@ -38,6 +38,10 @@ ImageF read_image_float(const std::string& path);
 Image8 decode_image8(const uint8_t* data, size_t size, const std::string& source);
 /// read_image_float on an encoded file held in memory; `source` names it in error messages.
 ImageF decode_image_float(const uint8_t* data, size_t size, const std::string& source);
+/// An 8-bit image (1 to 4 channels) encoded as PNG in memory; `what` names it in errors.
+std::vector<uint8_t> encode_png(const Image8& image, const std::string& what = "image");
+/// An 8-bit image (1 or 3 channels) encoded as baseline JPEG, quality 1..100, in memory.
+std::vector<uint8_t> encode_jpeg(const Image8& image, int quality = 90, const std::string& what = "image");
 /// Writes an 8-bit PNG (1, 3 or 4 channels) through a temporary file and a rename.
 void write_png(const std::string& path, const Image8& image);
 /// Writes a float image as an OpenEXR file (any channel count; 1 -> "Y", 3 -> "R,G,B",

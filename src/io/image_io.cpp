@@ -456,21 +456,47 @@ ImageF read_image_float(const std::string& path) {
     return decode_image_float(bytes.data(), bytes.size(), path);
 }
 
-void write_png(const std::string& path, const Image8& image) {
-    check_image(path, image.width, image.height, image.channels, image.data.size(), "PNG");
+namespace {
+
+void append_to_vector(void* ctx, void* data, int size) {
+    auto* out = static_cast<std::vector<uint8_t>*>(ctx);
+    const auto* p = static_cast<const uint8_t*>(data);
+    out->insert(out->end(), p, p + size);
+}
+
+void check_8bit_encodable(const Image8& image, const std::string& what, const char* format) {
+    check_image(what, image.width, image.height, image.channels, image.data.size(), format);
     if (image.channels > 4)
-        throw Error(Status::invalid_argument, fmt::format("{}: PNG needs 1 to 4 channels, got {}", path, image.channels));
+        throw Error(Status::invalid_argument, fmt::format("{}: {} needs 1 to 4 channels, got {}", what, format, image.channels));
     if (size_t(image.width) * image.channels > size_t(INT_MAX))
-        throw Error(Status::invalid_argument, fmt::format("{}: image too wide for PNG", path));
+        throw Error(Status::invalid_argument, fmt::format("{}: image too wide for {}", what, format));
+}
+
+}  // namespace
+
+std::vector<uint8_t> encode_png(const Image8& image, const std::string& what) {
+    check_8bit_encodable(image, what, "PNG");
     std::vector<uint8_t> encoded;
-    auto sink = [](void* ctx, void* data, int size) {
-        auto* out = static_cast<std::vector<uint8_t>*>(ctx);
-        const auto* p = static_cast<const uint8_t*>(data);
-        out->insert(out->end(), p, p + size);
-    };
-    if (!stbi_write_png_to_func(sink, &encoded, image.width, image.height, image.channels, image.data.data(),
+    if (!stbi_write_png_to_func(append_to_vector, &encoded, image.width, image.height, image.channels, image.data.data(),
                                 image.width * image.channels))
-        throw Error(Status::io_error, fmt::format("{}: PNG encoding failed", path));
+        throw Error(Status::io_error, fmt::format("{}: PNG encoding failed", what));
+    return encoded;
+}
+
+std::vector<uint8_t> encode_jpeg(const Image8& image, int quality, const std::string& what) {
+    check_8bit_encodable(image, what, "JPEG");
+    if (image.channels != 1 && image.channels != 3)
+        throw Error(Status::invalid_argument, fmt::format("{}: JPEG needs 1 or 3 channels, got {}", what, image.channels));
+    if (quality < 1 || quality > 100)
+        throw Error(Status::invalid_argument, fmt::format("{}: JPEG quality {} is outside 1..100", what, quality));
+    std::vector<uint8_t> encoded;
+    if (!stbi_write_jpg_to_func(append_to_vector, &encoded, image.width, image.height, image.channels, image.data.data(), quality))
+        throw Error(Status::io_error, fmt::format("{}: JPEG encoding failed", what));
+    return encoded;
+}
+
+void write_png(const std::string& path, const Image8& image) {
+    const std::vector<uint8_t> encoded = encode_png(image, path);
     write_file_atomically(path, encoded.data(), encoded.size());
 }
 

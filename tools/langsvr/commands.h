@@ -2,7 +2,14 @@
 // The langsvr tool's subcommands that live outside main.cpp.
 #pragma once
 
+#include <string>
+
+#include "langsvr/scene.h"
+
 namespace langsvr::cli {
+
+/// A scene from a .lsvr file or a training checkpoint (told apart by their magic).
+Scene load_scene(const std::string& path);
 
 /// `langsvr demo`: the procedural room end to end (train, save, reload, render, query, score).
 int cmd_demo(int argc, char** argv);

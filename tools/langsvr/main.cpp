@@ -9,6 +9,8 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <memory>
+#include <mutex>
 #include <string>
 
 #include "cli_args.h"
@@ -23,10 +25,25 @@
 #include "langsvr/train/data_source.h"
 #include "langsvr/train/train_options_io.h"
 #include "langsvr/train/trainer.h"
+#include "langsvr/train/training_report.h"
 #include "langsvr/util/files.h"
+#include "langsvr/viewer/scene_viewer.h"
+#include "serve.h"
 
 namespace fs = std::filesystem;
 using namespace langsvr;
+
+Scene cli::load_scene(const std::string& path) {
+    std::ifstream in(path, std::ios::binary);
+    char magic[8] = {};
+    in.read(magic, 8);
+    if (in.gcount() == 8 && std::memcmp(magic, "LSVRCKPT", 8) == 0) {
+        Scene s;
+        s.voxels = read_checkpoint_scene(path);
+        return s;
+    }
+    return read_scene_file(path);
+}
 
 namespace {
 
@@ -45,9 +62,13 @@ commands:
           earlier on the same room instead of training; --verbose prints every (view, query).
   train   --data SPEC --out DIR [--iterations N] [--resume] [--checkpoint-every N]
           [--init-level L] [--max-voxels N] [--seed S] [--log-every N] [--set NAME=VALUE]...
+          [--snapshot-every N] [--serve [--port P] [--host A]]
           Trains a scene and writes DIR/scene.lsvr (the scene file), DIR/scene.ckpt (a
           resumable checkpoint), DIR/test_*.png
-          renders of held-out views and prints held-out PSNR/SSIM. --set overrides one
+          renders of held-out views and prints held-out PSNR/SSIM. While it trains it keeps
+          DIR/training.svg (loss and PSNR over iterations), DIR/training_log.csv and
+          DIR/snapshots/iter_*.png (a fixed view every N iterations, default iterations/10);
+          --serve shows them live in the browser (default port 8080), then the trained scene. --set overrides one
           training option of the dataset's preset (names: include/langsvr/train/train_options_io.h).
   render  --scene FILE (.lsvr or .ckpt) --data SPEC --out DIR [--split test|train] [--view I]
           [--channels rgb,depth,median-depth,normal,feature,alpha]
@@ -83,6 +104,10 @@ commands:
           Writes the procedural room as files: images, transforms_{train,test,eval}.json,
           LangSplat features (language_features/) and LERF-OVS labels (labels/), so that
           train and eval-ovs run on it as on a real capture.
+  serve   SCENE.lsvr [--port N] [--host A] [--backend auto|cpu|cuda] [--clip-model FILE]
+          A web viewer on http://127.0.0.1:8080/: orbit, pan and zoom; RGB, depth, normal,
+          confidence and relevancy views; text queries with the best match's 3D box; the matched
+          voxels as glTF or PLY (docs/viewer.md).
   info    --scene FILE
           Voxel count, levels, bounds and fields of a scene.
   doctor  [--require-gpu]
@@ -132,31 +157,94 @@ Dataset load_data(const cli::Args& args) {
     return d;
 }
 
-/// A scene from a .lsvr file or a training checkpoint (told apart by their magic).
-Scene load_scene(const std::string& path) {
-    std::ifstream in(path, std::ios::binary);
-    char magic[8] = {};
-    in.read(magic, 8);
-    if (in.gcount() == 8 && std::memcmp(magic, "LSVRCKPT", 8) == 0) {
-        Scene s;
-        s.voxels = read_checkpoint_scene(path);
-        return s;
-    }
-    return read_scene_file(path);
-}
+using cli::load_scene;
 
 void print_eval(const EvalResult& e, const char* split) {
     fmt::print("{} views: {}  PSNR {:.2f} dB  SSIM {:.4f}  ({:.1f} ms per view)\n", split, e.views, e.psnr, e.ssim,
                1000 * e.seconds_per_view);
 }
 
+/// The training pictures of `langsvr train`: the history as DIR/training_log.csv and
+/// DIR/training.svg after every progress report, and a render of one fixed view as
+/// DIR/snapshots/iter_NNNNNN.png every `snapshot_every` iterations; shared with the viewer
+/// server when --serve is given.
+class TrainingPictures {
+public:
+    TrainingPictures(const fs::path& out, const Camera& snapshot_camera, int snapshot_every, int total,
+                     std::shared_ptr<cli::TrainingStatus> status)
+        : m_out(out), m_camera(snapshot_camera), m_every(snapshot_every), m_status(std::move(status)) {
+        fs::create_directories(out / "snapshots");
+        m_status->output_folder = out.string();
+        m_status->total = total;
+        // Views wider than this are snapshotted at a reduced size: a snapshot must stay cheap.
+        constexpr int kMaxSnapshotWidth = 480;
+        if (m_camera.width > kMaxSnapshotWidth)
+            m_camera = m_camera.resized(kMaxSnapshotWidth, std::max(1, int(std::lround(double(m_camera.height) * kMaxSnapshotWidth / m_camera.width))));
+        remove_stale_temp_files(log_path());
+        remove_stale_temp_files(plot_path());
+    }
+    /// A resumed run keeps the history up to the iteration it resumes from.
+    void resume_from(int iteration) {
+        if (!fs::exists(log_path())) return;
+        std::vector<TrainingRecord> kept;
+        for (const TrainingRecord& r : read_training_log(log_path()))
+            if (r.iteration <= iteration) kept.push_back(r);
+        std::lock_guard<std::mutex> lock(m_status->mutex);
+        m_status->records = std::move(kept);
+        m_next_snapshot = (iteration / m_every + 1) * m_every;
+    }
+    void report(const TrainProgress& p, const VoxelScene& scene, const raster::RenderSettings& settings) {
+        std::vector<TrainingRecord> records;
+        {
+            std::lock_guard<std::mutex> lock(m_status->mutex);
+            std::vector<TrainingRecord>& r = m_status->records;
+            if (!r.empty() && r.back().iteration == p.iteration) r.pop_back();
+            r.push_back({p.iteration, p.loss, p.psnr, p.voxels, p.elapsed_seconds});
+            records = r;
+        }
+        write_training_log(log_path(), records);
+        write_training_plot(plot_path(), records, "langsvr train " + m_out.filename().string());
+        if (p.iteration >= m_next_snapshot || p.iteration == p.total) snapshot(p.iteration, scene, settings);
+    }
+    void snapshot(int iteration, const VoxelScene& scene, const raster::RenderSettings& settings) {
+        const std::string name = fmt::format("iter_{:06d}.png", iteration);
+        const fs::path path = m_out / "snapshots" / name;
+        remove_stale_temp_files(path.string());
+        write_png(path.string(), to_image8(render_rgb(scene, m_camera, settings)));
+        m_next_snapshot = (iteration / m_every + 1) * m_every;
+        std::lock_guard<std::mutex> lock(m_status->mutex);
+        m_status->latest_snapshot = name;
+    }
+
+private:
+    std::string log_path() const { return (m_out / "training_log.csv").string(); }
+    std::string plot_path() const { return (m_out / "training.svg").string(); }
+    fs::path m_out;
+    Camera m_camera;
+    int m_every;
+    int m_next_snapshot = 0;
+    std::shared_ptr<cli::TrainingStatus> m_status;
+};
+
 int cmd_train(int argc, char** argv) {
     const cli::Args args(argc, argv, 2,
-                         {.values = with(kDataValues, {"out", "iterations", "checkpoint-every", "init-level", "max-voxels", "seed", "log-every"}),
-                          .flags = with(kDataFlags, {"resume"}),
+                         {.values = with(kDataValues, {"out", "iterations", "checkpoint-every", "init-level", "max-voxels", "seed", "log-every",
+                                                       "snapshot-every", "port", "host"}),
+                          .flags = with(kDataFlags, {"resume", "serve"}),
                           .repeated = {"set"}});
-    const Dataset data = load_data(args);
     const int iterations = int(args.get_int("iterations", 20000, 1));
+    const int snapshot_every = int(args.get_int("snapshot-every", std::max(1, iterations / 10), 1));
+    // The server starts before the data loads, so that a port in use fails at once.
+    std::unique_ptr<cli::ViewerServer> server;
+    auto status = std::make_shared<cli::TrainingStatus>();
+    if (args.flag("serve")) {
+        server = std::make_unique<cli::ViewerServer>(args.get("host", "127.0.0.1"), int(args.get_int("port", 8080, 0, 65535)));
+        server->set_training(status);
+        server->start();
+        fmt::print("serving the training pictures at {}\n", server->url());
+        std::fflush(stdout);
+    }
+    const Dataset data = load_data(args);
     TrainOptions o = default_train_options(data, iterations);
     o.seed = uint64_t(args.get_int("seed", 1, 0, 9223372036854775807LL));
     o.init_level = int(args.get_int("init-level", o.init_level));
@@ -176,23 +264,41 @@ int cmd_train(int argc, char** argv) {
     for (size_t i = 0; i < data.test.size(); ++i) remove_stale_temp_files(test_png(i));
     Trainer trainer(data, o);
     if (trainer.codec_fit()) fmt::print("  {}\n", describe(*trainer.codec_fit()));
+    const Camera& snapshot_camera = data.test.empty() ? data.train.front().camera : data.test.front().camera;
+    TrainingPictures pictures(out, snapshot_camera, snapshot_every, iterations, status);
     if (args.flag("resume") && fs::exists(o.checkpoint_path)) {
         trainer.load_checkpoint(o.checkpoint_path);
+        pictures.resume_from(trainer.state().iteration);
         fmt::print("resumed from {} at iteration {}\n", o.checkpoint_path, trainer.state().iteration);
     }
     fmt::print("training {} iterations from {} voxels\n", iterations, trainer.scene().num_voxels());
-    trainer.run([](const TrainProgress& p) {
+    const raster::RenderSettings s = trainer.render_settings();
+    if (trainer.state().iteration == 0) pictures.snapshot(0, trainer.scene(), s);
+    trainer.run([&](const TrainProgress& p) {
         fmt::print("iter {:6d}/{}  loss {:.5f}  psnr {:5.2f}  voxels {:8d}  elapsed {:6.1f}s  eta {:6.1f}s{}\n", p.iteration,
                    p.total, p.loss, p.psnr, p.voxels, p.elapsed_seconds, p.eta_seconds, p.event.empty() ? "" : "  " + p.event);
         std::fflush(stdout);
+        pictures.report(p, trainer.scene(), s);
         return true;
     });
-    const raster::RenderSettings s = trainer.render_settings();
     for (size_t i = 0; i < data.test.size(); ++i)
         write_png(test_png(i), to_image8(render_rgb(trainer.scene(), data.test[i].camera, s)));
     if (!data.test.empty()) print_eval(evaluate_views(trainer.scene(), data.test, s), "held-out");
-    write_scene_file(scene_path, trainer.export_scene());
-    fmt::print("scene written to {} (checkpoint {})\n", scene_path, o.checkpoint_path);
+    Scene scene = trainer.export_scene();
+    write_scene_file(scene_path, scene);
+    fmt::print("scene written to {} (checkpoint {}); training pictures: {}, {}\n", scene_path, o.checkpoint_path,
+               (out / "training.svg").string(), (out / "snapshots").string());
+    if (server) {
+        server->set_viewer(std::make_shared<viewer::SceneViewer>(std::move(scene), viewer::ViewerOptions{}), "scene.lsvr");
+        {
+            std::lock_guard<std::mutex> lock(status->mutex);
+            status->running = false;
+            status->message = "scene written to " + scene_path;
+        }
+        fmt::print("training done; the viewer shows the scene at {} (Ctrl-C to stop)\n", server->url());
+        std::fflush(stdout);
+        server->wait();
+    }
     return 0;
 }
 
@@ -410,6 +516,7 @@ int main(int argc, char** argv) {
         if (cmd == "synth") return cli::cmd_synth(argc, argv);
         if (cmd == "eval-ovs") return cli::cmd_eval_ovs(argc, argv);
         if (cmd == "doctor") return cli::cmd_doctor(argc, argv);
+        if (cmd == "serve") return cli::cmd_serve(argc, argv);
         fmt::print(stderr, "langsvr: unknown command '{}'\n\n{}", cmd, kUsage);
         return 2;
     } catch (const cli::UsageError& e) {

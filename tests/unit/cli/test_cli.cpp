@@ -16,6 +16,13 @@
 #include <regex>
 #include <string>
 
+#include <httplib.h>
+#include <nlohmann/json.hpp>
+#include <signal.h>
+
+#include <chrono>
+#include <thread>
+
 #include "langsvr/image.h"
 #include "langsvr/render/rasterizer_cuda.h"
 #include "langsvr/train/trainer.h"
@@ -115,7 +122,20 @@ TEST_CASE("langsvr train writes a checkpoint and held-out renders and prints hel
     // Nothing but the outputs is left in the folder (no temporary files).
     for (const auto& e : fs::directory_iterator(t.out)) {
         const std::string name = e.path().filename().string();
-        CHECK_MESSAGE((name == "scene.ckpt" || name == "scene.lsvr" || name == "test_000.png"), "unexpected file " << name);
+        CHECK_MESSAGE((name == "scene.ckpt" || name == "scene.lsvr" || name == "test_000.png" || name == "training.svg" ||
+                       name == "training_log.csv" || name == "snapshots"),
+                      "unexpected file " << name);
+    }
+    // The training pictures: the history (one row per progress report, the last at iteration
+    // 20), its plot, and snapshots of the held-out view at 0 and every 2 iterations (20 / 10).
+    const std::string log = read_file_text((fs::path(t.out) / "training_log.csv").string());
+    CHECK(log.rfind("iteration,loss,psnr,voxels,elapsed_seconds\n", 0) == 0);
+    CHECK(log.find("\n20,") != std::string::npos);
+    CHECK(read_file_text((fs::path(t.out) / "training.svg").string()).find("<polyline") != std::string::npos);
+    for (const char* snap : {"iter_000000.png", "iter_000010.png", "iter_000020.png"}) {
+        const std::string path = (fs::path(t.out) / "snapshots" / snap).string();
+        REQUIRE_MESSAGE(fs::is_regular_file(path), path);
+        CHECK(read_image8(path).width == 32);
     }
 }
 
@@ -360,4 +380,98 @@ TEST_CASE("langsvr doctor reports the build, CPU, memory and GPU") {
         if (!build.with_cuda) CHECK(gpu.out.find("built without CUDA") != std::string::npos);
     }
     CHECK(run_cli("doctor --bogus").code == 2);
+}
+
+TEST_CASE("langsvr serve answers the viewer's requests over HTTP and refuses bad ones") {
+    REQUIRE_CLI();
+    const TrainedScene& t = trained();
+    REQUIRE(t.result.code == 0);
+    const TempDir dir;
+    const std::string log = dir.file("serve.log"), pid_file = dir.file("serve.pid");
+    const std::string scene = (fs::path(t.out) / "scene.lsvr").string();
+    const std::string cmd = fmt::format("'{}' serve '{}' --port 0 --backend cpu > '{}' 2>&1 & echo $! > '{}'", cli_path(), scene, log, pid_file);
+    REQUIRE(std::system(cmd.c_str()) == 0);
+    // The server prints its address once it listens (a sanitized build loads slowly).
+    int port = 0;
+    std::string printed;
+    for (int i = 0; i < 600 && port == 0; ++i) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(100));
+        printed = fs::exists(log) ? read_file_text(log) : "";
+        std::smatch m;
+        if (std::regex_search(printed, m, std::regex(R"(serving http://127\.0\.0\.1:([0-9]+)/)"))) port = std::stoi(m[1].str());
+    }
+    const int pid = std::stoi(read_file_text(pid_file));
+    INFO("server output:\n" << printed);
+    REQUIRE(port > 0);
+    httplib::Client http("127.0.0.1", port);
+    http.set_read_timeout(120, 0);
+
+    const auto page = http.Get("/");
+    REQUIRE(page);
+    CHECK(page->status == 200);
+    CHECK(page->body.find("langsvr viewer") != std::string::npos);
+    const auto info = http.Get("/api/info");
+    REQUIRE(info);
+    const nlohmann::json j = nlohmann::json::parse(info->body);
+    CHECK(j["scene"] == true);
+    CHECK(j["voxels"].get<size_t>() > 0);
+    CHECK(j["backend"].get<std::string>().find("CPU") == 0);
+    const std::string camera = "eye=0,-3,1&target=0,0,0&up=0,0,1&fov=50&width=48&height=32";
+    for (const char* channel : {"rgb", "depth", "normal", "confidence"}) {
+        const auto f = http.Get(fmt::format("/api/frame?channel={}&format=png&{}", channel, camera));
+        REQUIRE(f);
+        INFO(channel << ": " << f->body.substr(0, 200));
+        CHECK(f->status == 200);
+        CHECK(f->get_header_value("Content-Type") == "image/png");
+        const Image8 img = decode_image8(reinterpret_cast<const uint8_t*>(f->body.data()), f->body.size(), channel);
+        CHECK(img.width == 48);
+        CHECK(img.height == 32);
+    }
+    const auto jpg = http.Get("/api/frame?channel=relevancy&query=red%20ball&" + camera);
+    REQUIRE(jpg);
+    CHECK(jpg->status == 200);
+    CHECK(jpg->get_header_value("Content-Type") == "image/jpeg");
+    CHECK(std::stod(jpg->get_header_value("X-Render-Ms")) >= 0);
+    const auto q = http.Get("/api/query?text=red%20ball");
+    REQUIRE(q);
+    CHECK(q->status == 200);
+    CHECK(nlohmann::json::parse(q->body)["text"] == "red ball");
+    const auto ply = http.Get("/api/export?format=ply&text=red%20ball");
+    REQUIRE(ply);
+    CHECK(ply->status == 200);
+    CHECK(ply->body.rfind("ply\n", 0) == 0);
+
+    // Bad requests: 400 with a JSON message naming the problem; the server keeps serving.
+    const std::vector<std::pair<std::string, std::string>> bad = {
+        {"/api/frame?eye=0,0&target=0,0,0&up=0,0,1", "parameter eye"},
+        {"/api/frame?channel=albedo&" + camera, "unknown channel 'albedo'"},
+        {"/api/frame?channel=relevancy&" + camera, "needs a query text"},
+        {"/api/frame?width=100000&" + camera.substr(0, camera.find("&width")), "parameter width"},
+        {"/api/frame?format=gif&" + camera, "jpg or png"},
+        {"/api/query?text=", "empty"},
+        {"/api/export?format=obj&text=ball", "not ply or glb"},
+    };
+    for (const auto& [path, fragment] : bad) {
+        const auto r = http.Get(path);
+        REQUIRE(r);
+        INFO(path << " -> " << r->body);
+        CHECK(r->status == 400);
+        CHECK(nlohmann::json::parse(r->body)["error"].get<std::string>().find(fragment) != std::string::npos);
+    }
+    const auto missing = http.Get("/snapshots/..%2Fscene.lsvr");
+    REQUIRE(missing);
+    CHECK(missing->status == 404);
+    CHECK(http.Get("/api/info")->status == 200);
+    // A second server on the same port is refused (not silently sharing it).
+    const CliResult busy = run_cli(fmt::format("serve '{}' --port {}", scene, port));
+    CHECK(busy.code == 1);
+    CHECK(busy.err.find(fmt::format("cannot listen on 127.0.0.1:{}", port)) != std::string::npos);
+    kill(pid, SIGTERM);
+
+    // A missing scene and a wrong invocation are reported, not crashed on.
+    const CliResult none = run_cli("serve /nonexistent.lsvr --port 0");
+    CHECK(none.code != 0);
+    CHECK(none.err.find("/nonexistent.lsvr") != std::string::npos);
+    const CliResult two = run_cli("serve a.lsvr b.lsvr");
+    CHECK(two.code == 2);
 }

@@ -14,6 +14,7 @@
 #include "langsvr/render/scene_render.h"
 #include "langsvr/synth/lexicon_encoder.h"
 #include "langsvr/util/files.h"
+#include "test_scenes.h"
 #include "test_support.h"
 
 using namespace langsvr;
@@ -47,37 +48,6 @@ query::QueryEmbeddings random_embeddings(std::mt19937_64& rng, int dim) {
         e.negatives.insert(e.negatives.end(), n.begin(), n.end());
     }
     return e;
-}
-
-/// A 4^3 dense scene whose voxels are opaque where `solid` says, with features encoding `vec`
-/// there and `other` elsewhere (empty voxels next to solid ones share their corners, so they are
-/// partly opaque too: their features must say something else).
-Scene block_scene(const FeatureCodec& codec, const std::vector<float>& vec, const std::vector<uint8_t>& solid,
-                  const std::vector<float>& other) {
-    Scene s;
-    s.voxels.grid = Grid::dense({0, 0, 0}, 1.0, 2);
-    reset_fields(s.voxels, codec.latent_dim);
-    s.voxels.inside_extent = 1.0;
-    std::vector<float> z(codec.latent_dim), z_other(codec.latent_dim), corner_density(s.voxels.num_voxels() * 8, -10.0f);
-    codec.encode(vec.data(), z.data());
-    codec.encode(other.data(), z_other.data());
-    for (size_t v = 0; v < s.voxels.num_voxels(); ++v) {
-        const std::vector<float>& zv = solid[v] ? z : z_other;
-        std::copy(zv.begin(), zv.end(), s.voxels.fields.feature.begin() + v * codec.latent_dim);
-        if (!solid[v]) continue;
-        for (int c = 0; c < 8; ++c) corner_density[v * 8 + c] = 5.0f;
-    }
-    s.voxels.fields.density = average_into_points(s.voxels.grid, corner_density);
-    // Corners shared with empty voxels were averaged down; keep solid voxels solid.
-    for (size_t v = 0; v < s.voxels.num_voxels(); ++v)
-        if (solid[v])
-            for (int c = 0; c < 8; ++c) s.voxels.fields.density[s.voxels.grid.corners[v * 8 + c]] = 5.0f;
-    SceneLanguage lang;
-    lang.codec = codec;
-    lang.levels = {2};
-    lang.text_encoder = {"lexicon", "", codec.input_dim, 0};
-    s.language = lang;
-    return s;
 }
 
 }  // namespace
@@ -123,7 +93,7 @@ TEST_CASE("scene query: the 3D mask keeps relevant opaque voxels and groups them
         const Vec3d c = probe.voxels.grid.voxel_center(v);
         solid[v] = (c.x < -0.2 && c.y < -0.2 && c.z < -0.2) || (c.x > 0.2 && c.y > 0.2 && c.z > 0.2 && c.x > 0.3);
     }
-    const Scene scene = block_scene(codec, lex.encode("ball"), solid, lex.encode("wall"));
+    const Scene scene = test::block_language_scene(codec, lex.encode("ball"), solid, lex.encode("wall"));
     const auto encoder = make_text_encoder(scene.language->text_encoder, {});
     query::SceneQueryOptions strict;
     strict.voxel_threshold = 0.9f;
@@ -185,7 +155,7 @@ TEST_CASE("scene query: the 3D mask keeps relevant opaque voxels and groups them
 TEST_CASE("scene query: scenes without language and embeddings of the wrong width are refused") {
     std::mt19937_64 rng(23);
     const FeatureCodec codec = random_codec(rng, 32, 4);
-    Scene scene = block_scene(codec, std::vector<float>(32, 0.1f), std::vector<uint8_t>(64, 1), std::vector<float>(32, 0.1f));
+    Scene scene = test::block_language_scene(codec, std::vector<float>(32, 0.1f), std::vector<uint8_t>(64, 1), std::vector<float>(32, 0.1f));
     query::QueryEmbeddings e = random_embeddings(rng, 16);
     CHECK_THROWS_WITH_AS(query::query_scene(scene, e, {}), doctest::Contains("16-d"), Error);
     scene.language.reset();
