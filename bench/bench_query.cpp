@@ -18,6 +18,8 @@
 #include "langsvr/grid/morton.h"
 #include "langsvr/language/autoencoder.h"
 #include "langsvr/language/feature_codec.h"
+#include "langsvr/query/scene_query_cuda.h"
+#include "langsvr/render/rasterizer_cuda.h"
 #include "langsvr/language/text_encoder.h"
 #include "langsvr/query/relevancy.h"
 #include "langsvr/query/scene_query.h"
@@ -49,6 +51,7 @@ constexpr double kVoxelSize = 0.01;   // 1 cm leaves
 constexpr float kObjectDensity = 3.0f;  // raw corner density of cluster voxels (opacity ~0.95)
 constexpr double kLatentNoise = 0.25;  // norm of the random part of every latent (label part ~1)
 constexpr double kTargetMs = 300.0;    // the budget on 2 cores
+constexpr double kGpuTargetMs = 5.0;   // the budget on the H100
 const char* const kDistractor = "blue mug";
 const char* const kBackgroundLabels[] = {"wall",  "floor", "ceiling", "table", "chair", "window",
                                          "door",  "sofa",  "lamp",    "shelf", "rug",   "curtain"};
@@ -386,6 +389,52 @@ int run(int argc, char** argv) {
         if (c >= 0 && built.clusters[c].is_query) min_in = std::min(min_in, answer.voxel_relevancy[v]);
         else max_out = std::max(max_out, answer.voxel_relevancy[v]);
     }
+    // The GPU path (query/scene_query_cuda.h) where a GPU is usable: its answer must be the CPU's.
+    nlohmann::json gpu_json = nullptr;
+    std::vector<std::pair<std::string, std::string>> gpu_rows;
+    std::string gpu_reason;
+    if (raster::cuda_device_available(&gpu_reason)) {
+        const auto upload_start = Clock::now();
+        const query::CudaSceneQuery gpu(scene);
+        const double upload_ms = std::chrono::duration<double, std::milli>(Clock::now() - upload_start).count();
+        const query::SceneQueryResult g = gpu.query(emb, options);  // warm-up and the checked answer
+        Stats gpu_query, gpu_device;
+        for (int rep = 0; rep < repeats; ++rep) {
+            timed(gpu_query, [&] { sink += gpu.query(emb, options).instances.size(); });
+            gpu_device.ms.push_back(gpu.last_device_ms());
+        }
+        double max_diff = 0;
+        size_t mask_differs = 0;
+        for (size_t v = 0; v < n; ++v) {
+            max_diff = std::max(max_diff, double(std::abs(g.voxel_relevancy[v] - answer.voxel_relevancy[v])));
+            mask_differs += g.voxel_mask[v] != answer.voxel_mask[v];
+        }
+        bool same_instances = g.instances.size() == answer.instances.size();
+        for (size_t i = 0; same_instances && i < g.instances.size(); ++i)
+            same_instances = g.instances[i].voxels == answer.instances[i].voxels && g.instances[i].peak_voxel == answer.instances[i].peak_voxel;
+        if (!(max_diff <= 1e-5)) problems.push_back(fmt::format("GPU voxel relevancy differs from the CPU's by {:.2e}", max_diff));
+        if (mask_differs) problems.push_back(fmt::format("GPU mask differs from the CPU's in {} voxels", mask_differs));
+        if (!same_instances) problems.push_back("GPU instances differ from the CPU's");
+        gpu_json = {{"device", raster::cuda_device_description()},
+                    {"upload_ms", upload_ms},
+                    {"query_only", gpu_query.to_json()},
+                    {"device_only", gpu_device.to_json()},
+                    {"max_relevancy_difference_to_cpu", max_diff},
+                    {"mask_voxels_differing", mask_differs},
+                    {"same_instances", same_instances},
+                    {"target_ms", kGpuTargetMs},
+                    {"query_only_median_within_target", gpu_query.median() <= kGpuTargetMs}};
+        gpu_rows = {{"GPU", raster::cuda_device_description()},
+                    {"GPU query only (CudaSceneQuery)", fmt::format("{:.2f} ms median, {:.2f} ms min", gpu_query.median(), gpu_query.min())},
+                    {"GPU device work alone", fmt::format("{:.2f} ms median", gpu_device.median())},
+                    {"GPU upload (once)", fmt::format("{:.1f} ms", upload_ms)},
+                    {"GPU target", fmt::format("<= {:.0f} ms: median {}", kGpuTargetMs, gpu_query.median() <= kGpuTargetMs ? "within" : "OVER")},
+                    {"GPU vs CPU", fmt::format("relevancy max diff {:.1e}, {} mask voxels differ, instances {}", max_diff, mask_differs,
+                                               same_instances ? "equal" : "DIFFER")}};
+    } else {
+        gpu_rows = {{"GPU", "not timed: " + gpu_reason}};
+    }
+
     const bool pass = problems.empty();
     for (const std::string& p : problems) fmt::print("  check: {}\n", p);
 
@@ -436,13 +485,14 @@ int run(int argc, char** argv) {
           {"min_relevancy_in_clusters", min_in},
           {"max_relevancy_elsewhere", max_out},
           {"max_relevancy_error", max_rel_err}}},
+        {"gpu", gpu_json},
         {"check", {{"pass", pass}, {"problems", problems}}},
         {"peak_rss_mb", peak_mb >= 0 ? nlohmann::json(peak_mb) : nlohmann::json(nullptr)},
     };
     j.update(provenance(argc, argv, threads));
 
     auto ms = [](const Stats& s) { return fmt::format("{:.2f} ms median, {:.2f} ms min, {:.2f} ms mean", s.median(), s.min(), s.mean()); };
-    const std::vector<std::pair<std::string, std::string>> rows = {
+    std::vector<std::pair<std::string, std::string>> rows = {
         {"scene", fmt::format("{} voxels (level {}, {} per side), {} solid ({:.1f}%)", n, built.level, built.side, built.solid,
                               100.0 * built.solid / n)},
         {"query", fmt::format("\"{}\" (lexicon encoder, {} codec, k = {}, 1 level), no camera", text, scene.language->codec.kind,
@@ -464,6 +514,7 @@ int run(int argc, char** argv) {
         {"git commit", LANGSVR_GIT_COMMIT},
         {"date (UTC)", j["date_utc"].get<std::string>()},
     };
+    rows.insert(rows.begin() + 7, gpu_rows.begin(), gpu_rows.end());
     fmt::print("\n");
     print_table(rows);
     write_json_atomic(json_path, j);

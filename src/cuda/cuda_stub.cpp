@@ -3,6 +3,7 @@
 // langsvr_core (src/**/*.cpp); with CUDA on, langsvr_cuda defines LANGSVR_HAS_CUDA and this
 // translation unit is empty. Callers can test cuda_device_available() and skip.
 #include "langsvr/render/rasterizer_cuda.h"
+#include "query_kernels.h"
 
 #if !defined(LANGSVR_HAS_CUDA)
 
@@ -42,5 +43,21 @@ void CudaRasterizer::synchronize() const { no_cuda(); }
 int CudaRasterizer::device() const { no_cuda(); }
 
 }  // namespace langsvr::raster
+
+namespace langsvr::query::gpu_detail {
+
+struct VoxelRelevancyGpu::Impl {};
+
+VoxelRelevancyGpu::VoxelRelevancyGpu(int, const float*, size_t, int, const float*, const std::vector<DenseLayerView>&) {
+    throw Error(Status::unsupported, std::string("CudaSceneQuery: ") + raster::kNoCuda);
+}
+VoxelRelevancyGpu::~VoxelRelevancyGpu() = default;
+void VoxelRelevancyGpu::reset() {}
+void VoxelRelevancyGpu::add_linear_level(int, const LinearProjectionView&) {}
+void VoxelRelevancyGpu::add_decoded_level(int, const float*, int) {}
+void VoxelRelevancyGpu::finish(const MaskRule&, float*, std::vector<uint32_t>&) {}
+double VoxelRelevancyGpu::last_device_ms() const { return 0; }
+
+}  // namespace langsvr::query::gpu_detail
 
 #endif  // !LANGSVR_HAS_CUDA

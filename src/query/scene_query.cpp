@@ -12,6 +12,7 @@
 #include "langsvr/render/scene_render.h"
 #include "langsvr/render/voxel_math.h"
 #include "langsvr/util/parallel.h"
+#include "scene_query_internal.h"
 
 namespace langsvr::query {
 
@@ -25,84 +26,7 @@ void normalize(std::vector<float>& v, const std::string& what) {
     for (float& x : v) x *= inv;
 }
 
-/// Per-phrase projections of the linear codec: Bq, mean.q (and B mean, |mean|^2 once).
-struct LinearProjection {
-    int k = 0, phrases = 0;
-    std::vector<double> Bq;      ///< [phrases, k]; phrase 0 is the query
-    std::vector<double> mean_q;  ///< [phrases]
-    std::vector<double> Bm;      ///< [k]
-    double mean2 = 0;
-};
-
-LinearProjection project(const FeatureCodec& codec, const QueryEmbeddings& e) {
-    LinearProjection p;
-    p.k = codec.latent_dim;
-    p.phrases = 1 + e.num_negatives();
-    p.Bq.assign(size_t(p.phrases) * p.k, 0.0);
-    p.mean_q.assign(p.phrases, 0.0);
-    p.Bm.assign(p.k, 0.0);
-    const int D = codec.input_dim;
-    auto phrase = [&](int i) { return i == 0 ? e.query.data() : e.negatives.data() + size_t(i - 1) * D; };
-    for (int i = 0; i < p.phrases; ++i) {
-        const float* q = phrase(i);
-        for (int d = 0; d < D; ++d) p.mean_q[i] += double(codec.mean[d]) * q[d];
-        for (int j = 0; j < p.k; ++j) {
-            const float* b = codec.basis.data() + size_t(j) * D;
-            double acc = 0;
-            for (int d = 0; d < D; ++d) acc += double(b[d]) * q[d];
-            p.Bq[size_t(i) * p.k + j] = acc;
-        }
-    }
-    for (int d = 0; d < D; ++d) p.mean2 += double(codec.mean[d]) * codec.mean[d];
-    for (int j = 0; j < p.k; ++j) {
-        const float* b = codec.basis.data() + size_t(j) * D;
-        for (int d = 0; d < D; ++d) p.Bm[j] += double(b[d]) * codec.mean[d];
-    }
-    return p;
-}
-
 double sigmoid(double x) { return 1.0 / (1.0 + std::exp(-x)); }
-
-/// Connected groups of masked voxels: voxels are joined when they touch (faces, edges or
-/// corners), found by probing just outside each voxel in the 26 directions.
-std::vector<int> connected_components(const Grid& grid, const std::vector<uint8_t>& mask, int* count) {
-    const size_t n = grid.num_voxels();
-    std::vector<int> parent(n);
-    std::iota(parent.begin(), parent.end(), 0);
-    auto find = [&](int a) {
-        while (parent[a] != a) a = parent[a] = parent[parent[a]];
-        return a;
-    };
-    for (size_t v = 0; v < n; ++v) {
-        if (!mask[v]) continue;
-        const double size = grid.voxel_size(v);
-        const Vec3d c = grid.voxel_center(v);
-        const double reach = 0.5 * size + 1e-6 * grid.extent;
-        for (int dx = -1; dx <= 1; ++dx)
-            for (int dy = -1; dy <= 1; ++dy)
-                for (int dz = -1; dz <= 1; ++dz) {
-                    if (!dx && !dy && !dz) continue;
-                    // One probe per direction: a finer neighbour group is reached through the
-                    // probed member, whose own probes reach the rest.
-                    const Vec3d p = c + Vec3d{double(dx), double(dy), double(dz)} * reach;
-                    const int64_t u = grid.locate(p);
-                    if (u >= 0 && mask[size_t(u)]) {
-                        const int a = find(int(v)), b = find(int(u));
-                        if (a != b) parent[std::max(a, b)] = std::min(a, b);
-                    }
-                }
-    }
-    std::vector<int> label(n, -1), root_label(n, -1);
-    int next = 0;
-    for (size_t v = 0; v < n; ++v) {
-        if (!mask[v]) continue;
-        const int r = find(int(v));
-        if (root_label[r] < 0) root_label[r] = next++;
-        label[v] = root_label[r];
-    }
-    *count = next;
-    return label;
-}
 
 }  // namespace
 
@@ -271,57 +195,113 @@ SceneQueryResult query_scene(const Scene& scene, const QueryEmbeddings& e, const
         language_relevancy(lang, e, vs.fields.feature.data() + size_t(li) * k, n, size_t(channels), level_relevancy.data());
         for (size_t v = 0; v < n; ++v) r.voxel_relevancy[v] = std::max(r.voxel_relevancy[v], level_relevancy[v]);
     }
+    const std::vector<float> opacity = voxel_opacity(vs);
+    r.voxel_mask = voxel_mask_of(r.voxel_relevancy, opacity, options);
+    std::vector<uint32_t> masked;
+    for (size_t v = 0; v < n; ++v)
+        if (r.voxel_mask[v]) masked.push_back(uint32_t(v));
+    add_instances(vs.grid, masked, r);
+    return r;
+}
+
+std::vector<float> voxel_opacity(const VoxelScene& vs) {
     const raster::RenderSettings settings = render_settings_for(vs);
-    // The relative rule works on the relevancy logit (10 x the similarity margin over the closest
-    // negative): relevancy itself saturates near 1, which would let weakly related voxels (a
-    // floor patch seen through a few inconsistent masks) pass as easily as the object itself.
-    auto logit = [](float rel) {
-        const double p = std::clamp(double(rel), 1e-7, 1.0 - 1e-7);
-        return std::log(p / (1.0 - p));
-    };
-    std::vector<uint8_t> solid(n, 0);
-    double lo = 1e300, hi = -1e300;
-    for (size_t v = 0; v < n; ++v) {
+    const size_t n = vs.num_voxels();
+    std::vector<float> opacity(n);
+    parallel_for(n, [&](size_t v, int) {
         double raw = 0;
         for (int c = 0; c < 8; ++c) raw += vs.fields.density[vs.grid.corners[v * 8 + c]];
         const double sigma = raster::exp_linear(raw / 8.0);
-        const double opacity = 1.0 - std::exp(-settings.density_scale * vs.grid.voxel_size(v) * sigma);
-        solid[v] = opacity >= options.min_opacity;
-        if (solid[v]) {
-            lo = std::min(lo, logit(r.voxel_relevancy[v]));
-            hi = std::max(hi, logit(r.voxel_relevancy[v]));
-        }
+        opacity[v] = float(1.0 - std::exp(-settings.density_scale * vs.grid.voxel_size(v) * sigma));
+    }, 4096);
+    return opacity;
+}
+
+std::vector<uint8_t> voxel_mask_of(const std::vector<float>& relevancy, const std::vector<float>& opacity, const SceneQueryOptions& options) {
+    const size_t n = relevancy.size();
+    // The relative rule works on the relevancy logit (10 x the similarity margin over the closest
+    // negative): relevancy itself saturates near 1, which would let weakly related voxels (a
+    // floor patch seen through a few inconsistent masks) pass as easily as the object itself.
+    double lo = 1e300, hi = -1e300;
+    for (size_t v = 0; v < n; ++v) {
+        if (!(opacity[v] >= options.min_opacity)) continue;
+        const double l = relevancy_logit(relevancy[v]);
+        lo = std::min(lo, l);
+        hi = std::max(hi, l);
     }
     const double relative_floor = lo + options.relative_threshold * (hi - lo);
-    r.voxel_mask.assign(n, 0);
+    std::vector<uint8_t> mask(n, 0);
     for (size_t v = 0; v < n; ++v)
-        r.voxel_mask[v] = solid[v] && r.voxel_relevancy[v] > options.voxel_threshold &&
-                          (options.relative_threshold <= 0 || logit(r.voxel_relevancy[v]) > relative_floor);
+        mask[v] = opacity[v] >= options.min_opacity && relevancy[v] > options.voxel_threshold &&
+                  (options.relative_threshold <= 0 || relevancy_logit(relevancy[v]) > relative_floor);
+    return mask;
+}
+
+void add_instances(const Grid& grid, const std::vector<uint32_t>& masked, SceneQueryResult& r) {
+    const size_t n = grid.num_voxels();
+    // Union-find over the masked voxels alone (positions in `masked`): voxels are joined when they
+    // touch (faces, edges or corners), found by probing just outside each voxel in the 26
+    // directions. One probe per direction: a finer neighbour group is reached through the probed
+    // member, whose own probes reach the rest.
+    const size_t m = masked.size();
+    std::vector<uint32_t> parent(m);
+    std::iota(parent.begin(), parent.end(), 0u);
+    auto find = [&](uint32_t a) {
+        while (parent[a] != a) a = parent[a] = parent[parent[a]];
+        return a;
+    };
+    auto position_of = [&](int64_t voxel) -> int64_t {  // masked is sorted
+        const auto it = std::lower_bound(masked.begin(), masked.end(), uint32_t(voxel));
+        return it != masked.end() && int64_t(*it) == voxel ? int64_t(it - masked.begin()) : -1;
+    };
+    for (size_t i = 0; i < m; ++i) {
+        const uint32_t v = masked[i];
+        const double size = grid.voxel_size(v);
+        const Vec3d c = grid.voxel_center(v);
+        const double reach = 0.5 * size + 1e-6 * grid.extent;
+        for (int dx = -1; dx <= 1; ++dx)
+            for (int dy = -1; dy <= 1; ++dy)
+                for (int dz = -1; dz <= 1; ++dz) {
+                    if (!dx && !dy && !dz) continue;
+                    const int64_t u = grid.locate(c + Vec3d{double(dx), double(dy), double(dz)} * reach);
+                    if (u < 0) continue;
+                    const int64_t j = position_of(u);
+                    if (j < 0) continue;
+                    const uint32_t a = find(uint32_t(i)), b = find(uint32_t(j));
+                    if (a != b) parent[std::max(a, b)] = std::min(a, b);
+                }
+    }
+    // Labels in order of each group's first voxel.
+    std::vector<int> label(m), root_label(m, -1);
     int count = 0;
-    const std::vector<int> label = connected_components(vs.grid, r.voxel_mask, &count);
-    r.instances.resize(count);
-    std::vector<double> volume(count, 0.0);
+    for (size_t i = 0; i < m; ++i) {
+        const uint32_t root = find(uint32_t(i));
+        if (root_label[root] < 0) root_label[root] = count++;
+        label[i] = root_label[root];
+    }
+    r.instances.assign(size_t(count), QueryInstance{});
+    std::vector<double> volume(size_t(count), 0.0);
     for (auto& inst : r.instances) {
         inst.box_min = {1e300, 1e300, 1e300};
         inst.box_max = {-1e300, -1e300, -1e300};
     }
-    for (size_t v = 0; v < n; ++v) {
-        if (label[v] < 0) continue;
-        QueryInstance& inst = r.instances[label[v]];
-        const double size = vs.grid.voxel_size(v);
-        const Vec3d lo = vs.grid.voxel_min(v), hi = lo + Vec3d{size, size, size};
+    for (size_t i = 0; i < m; ++i) {
+        const uint32_t v = masked[i];
+        QueryInstance& inst = r.instances[size_t(label[i])];
+        const double size = grid.voxel_size(v);
+        const Vec3d lo = grid.voxel_min(v), hi = lo + Vec3d{size, size, size};
         inst.box_min = {std::min(inst.box_min.x, lo.x), std::min(inst.box_min.y, lo.y), std::min(inst.box_min.z, lo.z)};
         inst.box_max = {std::max(inst.box_max.x, hi.x), std::max(inst.box_max.y, hi.y), std::max(inst.box_max.z, hi.z)};
         const double w = size * size * size;
-        inst.center = inst.center + vs.grid.voxel_center(v) * w;
-        volume[label[v]] += w;
+        inst.center = inst.center + grid.voxel_center(v) * w;
+        volume[size_t(label[i])] += w;
         inst.voxels += 1;
         if (r.voxel_relevancy[v] > inst.peak_relevancy) {
             inst.peak_relevancy = r.voxel_relevancy[v];
             inst.peak_voxel = v;
         }
     }
-    for (int i = 0; i < count; ++i) r.instances[i].center = r.instances[i].center * (1.0 / volume[i]);
+    for (int i = 0; i < count; ++i) r.instances[size_t(i)].center = r.instances[size_t(i)].center * (1.0 / volume[size_t(i)]);
     // Best first; voxel_instance follows the new order.
     std::vector<int> order(static_cast<size_t>(count));
     std::iota(order.begin(), order.end(), 0);
@@ -337,9 +317,7 @@ SceneQueryResult query_scene(const Scene& scene, const QueryEmbeddings& e, const
     }
     r.instances = std::move(sorted);
     r.voxel_instance.assign(n, -1);
-    for (size_t v = 0; v < n; ++v)
-        if (label[v] >= 0) r.voxel_instance[v] = rank[size_t(label[v])];
-    return r;
+    for (size_t i = 0; i < m; ++i) r.voxel_instance[masked[i]] = rank[size_t(label[i])];
 }
 
 }  // namespace langsvr::query
