@@ -3,6 +3,7 @@
 // langsvr_core (src/**/*.cpp); with CUDA on, langsvr_cuda defines LANGSVR_HAS_CUDA and this
 // translation unit is empty. Callers can test cuda_device_available() and skip.
 #include "langsvr/render/rasterizer_cuda.h"
+#include "langsvr/train/training_kernels_cuda.h"
 #include "query_kernels.h"
 
 #if !defined(LANGSVR_HAS_CUDA)
@@ -59,5 +60,18 @@ void VoxelRelevancyGpu::finish(const MaskRule&, float*, std::vector<uint32_t>&) 
 double VoxelRelevancyGpu::last_device_ms() const { return 0; }
 
 }  // namespace langsvr::query::gpu_detail
+
+namespace langsvr::cuda {
+
+namespace {
+[[noreturn]] void no_cuda_kernels(const char* fn) { throw Error(Status::unsupported, std::string(fn) + ": " + raster::kNoCuda); }
+}  // namespace
+
+double mse(const float*, const float*, int, int, int, float*, double, const float*, void*) { no_cuda_kernels("cuda::mse"); }
+double l1(const float*, const float*, int, int, int, float*, double, const float*, void*) { no_cuda_kernels("cuda::l1"); }
+double ssim_loss(const float*, const float*, int, int, int, float*, double, void*) { no_cuda_kernels("cuda::ssim_loss"); }
+void adam_step(float*, const float*, float*, float*, size_t, int64_t, const optim::AdamSettings&, void*) { no_cuda_kernels("cuda::adam_step"); }
+
+}  // namespace langsvr::cuda
 
 #endif  // !LANGSVR_HAS_CUDA

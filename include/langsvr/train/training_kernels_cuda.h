@@ -1,0 +1,39 @@
+// SPDX-License-Identifier: Apache-2.0
+/// @file training_kernels_cuda.h
+/// @brief The training arithmetic on the GPU, over device pointers: the photometric losses (MSE,
+/// L1, SSIM) with their gradients and the Adam step, with the semantics of loss/image_losses.h
+/// and optim/adam.h. They are the building blocks of a GPU trainer that keeps the scene, its
+/// gradients and the training images in device memory (CudaRasterizer's device views).
+///
+/// Every function runs on `stream` (a cudaStream_t, null for the default stream). The losses
+/// ADD weight * dLoss/dpred into dL_dpred (if non-null), exactly as the CPU versions, and return
+/// the unweighted loss, which synchronizes the stream. Including this header needs no CUDA
+/// header; without CUDA every function throws Error(unsupported). docs/cuda.md lists the parity
+/// tolerances.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+
+#include "langsvr/optim/adam.h"
+
+namespace langsvr::cuda {
+
+/// loss::mse on device images (H x W x C, channels innermost); mask: H x W weights or null.
+double mse(const float* pred, const float* target, int width, int height, int channels, float* dL_dpred, double weight,
+           const float* mask, void* stream);
+/// loss::l1 on device images.
+double l1(const float* pred, const float* target, int width, int height, int channels, float* dL_dpred, double weight,
+          const float* mask, void* stream);
+/// loss::ssim_loss (1 - SSIM, 11x11 Gaussian window, valid positions) on device images, in
+/// double precision like the CPU. Images must be at least 11 x 11.
+double ssim_loss(const float* pred, const float* target, int width, int height, int channels, float* dL_dpred, double weight,
+                 void* stream);
+
+/// optim::adam_step on a device array of `count` values with device moments m and v (of the same
+/// count), for step number `step` (1 for the first step: the caller counts, as AdamState::step
+/// after its increment). Bit-equal to the CPU step (same float operations, no contraction).
+void adam_step(float* params, const float* grads, float* m, float* v, size_t count, int64_t step,
+               const optim::AdamSettings& settings, void* stream);
+
+}  // namespace langsvr::cuda

@@ -1,0 +1,137 @@
+// SPDX-License-Identifier: Apache-2.0
+// The training kernels on the GPU (train/training_kernels_cuda.h) against their CPU references
+// on fresh random images and parameters: MSE and L1 (with and without a mask) and the Adam step
+// give bit-equal per-value results and losses within 1e-12 relative (sums in another order);
+// SSIM's loss agrees within 1e-12 relative and its gradient within 1e-9 of the largest value
+// (double sums in another order). Without a GPU each case logs "SKIPPED" with the reason.
+#include <doctest/doctest.h>
+
+#include <random>
+
+#include "cuda_test_util.h"
+#include "langsvr/loss/image_losses.h"
+#include "langsvr/optim/adam.h"
+#include "langsvr/train/training_kernels_cuda.h"
+
+#if defined(LANGSVR_HAS_CUDA)
+#include <cuda_runtime_api.h>
+#endif
+
+using namespace langsvr;
+using namespace langsvr::test::cuda;
+
+namespace {
+
+#if defined(LANGSVR_HAS_CUDA)
+/// A device copy of a host vector, freed at scope exit.
+struct DeviceCopy {
+    float* ptr = nullptr;
+    size_t n = 0;
+    explicit DeviceCopy(const std::vector<float>& host) : n(host.size()) {
+        REQUIRE(cudaMalloc(reinterpret_cast<void**>(&ptr), std::max<size_t>(n, 1) * sizeof(float)) == cudaSuccess);
+        REQUIRE(cudaMemcpy(ptr, host.data(), n * sizeof(float), cudaMemcpyHostToDevice) == cudaSuccess);
+    }
+    ~DeviceCopy() { cudaFree(ptr); }
+    std::vector<float> host() const {
+        std::vector<float> out(n);
+        REQUIRE(cudaMemcpy(out.data(), ptr, n * sizeof(float), cudaMemcpyDeviceToHost) == cudaSuccess);
+        return out;
+    }
+};
+
+std::vector<float> uniform(std::mt19937_64& rng, size_t n, float lo, float hi) {
+    std::uniform_real_distribution<float> u(lo, hi);
+    std::vector<float> v(n);
+    for (float& x : v) x = u(rng);
+    return v;
+}
+#endif
+
+
+}  // namespace
+
+TEST_CASE("CUDA training kernels: MSE and L1 equal the CPU's, with and without a mask") {
+    if (!gpu_or_skip()) return;
+#if defined(LANGSVR_HAS_CUDA)
+    std::mt19937_64 rng(501);
+    for (const auto [w, h, c] : {std::array<int, 3>{37, 23, 3}, std::array<int, 3>{64, 64, 1}, std::array<int, 3>{5, 300, 4}}) {
+        for (bool masked : {false, true}) {
+            const size_t n = size_t(w) * h * c;
+            const std::vector<float> pred = uniform(rng, n, 0, 1), target = uniform(rng, n, 0, 1), seed_grad = uniform(rng, n, -1, 1);
+            std::vector<float> mask = uniform(rng, size_t(w) * h, 0, 2);
+            for (size_t i = 0; i < mask.size(); i += 7) mask[i] = 0;
+            for (int kind = 0; kind < 2; ++kind) {
+                INFO((kind ? "l1" : "mse") << " " << w << "x" << h << "x" << c << (masked ? " masked" : ""));
+                std::vector<float> cpu_grad = seed_grad;
+                const float* m = masked ? mask.data() : nullptr;
+                const double cpu = kind ? loss::l1(pred.data(), target.data(), w, h, c, cpu_grad.data(), 0.7, m)
+                                        : loss::mse(pred.data(), target.data(), w, h, c, cpu_grad.data(), 0.7, m);
+                const DeviceCopy dp(pred), dt(target), dg(seed_grad), dm(mask);
+                const double gpu = kind ? cuda::l1(dp.ptr, dt.ptr, w, h, c, dg.ptr, 0.7, masked ? dm.ptr : nullptr, nullptr)
+                                        : cuda::mse(dp.ptr, dt.ptr, w, h, c, dg.ptr, 0.7, masked ? dm.ptr : nullptr, nullptr);
+                CHECK(gpu == doctest::Approx(cpu).epsilon(1e-12));
+                const std::vector<float> gpu_grad = dg.host();
+                size_t differ = 0;
+                for (size_t i = 0; i < n; ++i) differ += gpu_grad[i] != cpu_grad[i];
+                CHECK(differ == 0);
+            }
+        }
+    }
+#endif
+}
+
+TEST_CASE("CUDA training kernels: SSIM loss and gradient equal the CPU's") {
+    if (!gpu_or_skip()) return;
+#if defined(LANGSVR_HAS_CUDA)
+    std::mt19937_64 rng(502);
+    for (const auto [w, h, c] : {std::array<int, 3>{11, 11, 1}, std::array<int, 3>{40, 27, 3}, std::array<int, 3>{128, 96, 3}}) {
+        INFO(w << "x" << h << "x" << c);
+        const size_t n = size_t(w) * h * c;
+        std::vector<float> target = uniform(rng, n, 0, 1), pred = target;
+        std::normal_distribution<float> noise(0, 0.1f);
+        for (float& p : pred) p += noise(rng);
+        const std::vector<float> seed_grad = uniform(rng, n, -0.01f, 0.01f);
+        std::vector<float> cpu_grad = seed_grad;
+        const double cpu = loss::ssim_loss(pred.data(), target.data(), w, h, c, cpu_grad.data(), 0.3);
+        const DeviceCopy dp(pred), dt(target), dg(seed_grad);
+        const double gpu = cuda::ssim_loss(dp.ptr, dt.ptr, w, h, c, dg.ptr, 0.3, nullptr);
+        CHECK(gpu == doctest::Approx(cpu).epsilon(1e-12));
+        CHECK(cuda::ssim_loss(dp.ptr, dt.ptr, w, h, c, nullptr, 1.0, nullptr) == doctest::Approx(cpu).epsilon(1e-12));
+        const std::vector<float> gpu_grad = dg.host();
+        double worst = 0, largest = 0;
+        for (size_t i = 0; i < n; ++i) {
+            worst = std::max(worst, double(std::abs(gpu_grad[i] - cpu_grad[i])));
+            largest = std::max(largest, double(std::abs(cpu_grad[i] - seed_grad[i])));
+        }
+        MESSAGE("SSIM " << w << "x" << h << "x" << c << ": loss " << gpu << ", gradient max |GPU - CPU| " << worst << " of " << largest);
+        CHECK(largest > 0);
+        CHECK(worst <= 1e-9 * largest + 1e-12);
+    }
+    const DeviceCopy small(std::vector<float>(10 * 10, 0.5f));
+    LANGSVR_CHECK_ERROR_CONTAINS(cuda::ssim_loss(small.ptr, small.ptr, 10, 10, 1, nullptr, 1.0, nullptr), "smaller than the 11x11");
+#endif
+}
+
+TEST_CASE("CUDA training kernels: the Adam step is bit-equal to the CPU's over several steps") {
+    if (!gpu_or_skip()) return;
+#if defined(LANGSVR_HAS_CUDA)
+    std::mt19937_64 rng(503);
+    const size_t n = 100003;
+    std::vector<float> params = uniform(rng, n, -2, 2);
+    optim::AdamState state;
+    optim::AdamSettings settings;
+    settings.lr = 0.02;
+    const DeviceCopy dp(params), dm(std::vector<float>(n, 0.0f)), dv(std::vector<float>(n, 0.0f));
+    for (int step = 1; step <= 4; ++step) {
+        const std::vector<float> grads = uniform(rng, n, -1, 1);
+        optim::adam_step(params, grads, state, settings);
+        const DeviceCopy dg(grads);
+        cuda::adam_step(dp.ptr, dg.ptr, dm.ptr, dv.ptr, n, step, settings, nullptr);
+    }
+    CHECK(cudaDeviceSynchronize() == cudaSuccess);
+    CHECK(dp.host() == params);
+    CHECK(dm.host() == state.m);
+    CHECK(dv.host() == state.v);
+    LANGSVR_CHECK_ERROR_CONTAINS(cuda::adam_step(dp.ptr, dp.ptr, dm.ptr, dv.ptr, n, 0, settings, nullptr), "step must be >= 1");
+#endif
+}
