@@ -5,6 +5,7 @@
 #include "langsvr/render/rasterizer_cuda.h"
 #include "langsvr/train/training_kernels_cuda.h"
 #include "query_kernels.h"
+#include "train_step_cuda.h"
 
 #if !defined(LANGSVR_HAS_CUDA)
 
@@ -70,7 +71,29 @@ namespace {
 double mse(const float*, const float*, int, int, int, float*, double, const float*, void*) { no_cuda_kernels("cuda::mse"); }
 double l1(const float*, const float*, int, int, int, float*, double, const float*, void*) { no_cuda_kernels("cuda::l1"); }
 double ssim_loss(const float*, const float*, int, int, int, float*, double, void*) { no_cuda_kernels("cuda::ssim_loss"); }
-void adam_step(float*, const float*, float*, float*, size_t, int64_t, const optim::AdamSettings&, void*) { no_cuda_kernels("cuda::adam_step"); }
+void adam_step(float*, const float*, size_t, size_t, size_t, size_t, float*, float*, int64_t, const optim::AdamSettings&, void*) {
+    no_cuda_kernels("cuda::adam_step");
+}
+
+}  // namespace langsvr::cuda
+
+namespace langsvr::cuda {
+
+struct CudaTrainStep::Impl {};
+
+CudaTrainStep::CudaTrainStep(int) { throw Error(Status::unsupported, std::string("the CUDA trainer: ") + raster::kNoCuda); }
+CudaTrainStep::~CudaTrainStep() = default;
+void CudaTrainStep::set_images(const std::vector<const float*>&, const std::vector<std::pair<int, int>>&) {}
+void CudaTrainStep::set_scene(const Grid&, const std::vector<float>&, const std::vector<float>&) {}
+void CudaTrainStep::set_params(const std::vector<float>&, const std::vector<float>&) {}
+void CudaTrainStep::set_moments(const optim::AdamState&, const optim::AdamState&, const optim::AdamState&) {}
+TrainStepResult CudaTrainStep::step(int, const Camera&, const TrainStepSettings&) { return {}; }
+void CudaTrainStep::download_params(std::vector<float>&, std::vector<float>&) const {}
+void CudaTrainStep::take_priority(std::vector<double>&) {}
+void CudaTrainStep::download_moments(optim::AdamState&, optim::AdamState&, optim::AdamState&) const {}
+void CudaTrainStep::max_weights(const std::vector<Camera>&, const raster::RenderSettings&, std::vector<float>&) {}
+std::string CudaTrainStep::device_name() const { return {}; }
+size_t CudaTrainStep::device_bytes_in_use() const { return 0; }
 
 }  // namespace langsvr::cuda
 

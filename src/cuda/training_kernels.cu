@@ -23,6 +23,17 @@ constexpr int kThreads = 256;
 constexpr int K = loss::ssim_window;
 
 cudaStream_t as_stream(void* s) { return static_cast<cudaStream_t>(s); }
+
+/// Grow-only scratch of the calling thread, so that a training loop allocates nothing per
+/// iteration (cudaFree would also synchronize the device). Every function here synchronizes its
+/// stream before returning, so the scratch is free again when the next call starts.
+struct Scratch {
+    DeviceBuffer<double> sums, moments, coef;
+};
+Scratch& scratch() {
+    thread_local Scratch s;
+    return s;
+}
 unsigned blocks_for(size_t n) { return unsigned((n + kThreads - 1) / kThreads); }
 
 /// Adds a block's double values into *total (one atomic per block).
@@ -71,7 +82,7 @@ double pixel_loss(const char* fn, const float* pred, const float* target, int wi
         throw Error(Status::invalid_argument, std::string(fn) + ": image shape must be positive");
     const cudaStream_t s = as_stream(stream);
     const size_t pixels = size_t(width) * size_t(height), count = pixels * size_t(channels);
-    DeviceBuffer<double> sums;
+    DeviceBuffer<double>& sums = scratch().sums;
     sums.resize(2);
     sums.zero(s);
     double denom = double(count);
@@ -202,15 +213,17 @@ __global__ void ssim_horizontal_adjoint_kernel(const double* __restrict__ g, con
 }
 
 __global__ void adam_kernel(float* __restrict__ params, const float* __restrict__ grads, float* __restrict__ m, float* __restrict__ v,
-                            size_t count, float b1, float b2, float step_size, float inv_sqrt_bc2, float eps) {
-    const size_t i = size_t(blockIdx.x) * blockDim.x + threadIdx.x;
-    if (i >= count) return;
-    const float g = grads[i];
+                            size_t rows, size_t stride, size_t col_begin, size_t cols, float b1, float b2, float step_size,
+                            float inv_sqrt_bc2, float eps) {
+    const size_t i = size_t(blockIdx.x) * blockDim.x + threadIdx.x;  // moment index r * cols + c
+    if (i >= rows * cols) return;
+    const size_t p = (i / cols) * stride + col_begin + i % cols;
+    const float g = grads[p];
     const float mi = b1 * m[i] + (1.0f - b1) * g;
     const float vi = b2 * v[i] + (1.0f - b2) * g * g;
     m[i] = mi;
     v[i] = vi;
-    params[i] -= step_size * mi / (sqrtf(vi) * inv_sqrt_bc2 + eps);
+    params[p] -= step_size * mi / (sqrtf(vi) * inv_sqrt_bc2 + eps);
 }
 
 }  // namespace
@@ -234,7 +247,9 @@ double ssim_loss(const float* pred, const float* target, int width, int height, 
     const Taps taps = gaussian_taps();
     const int W = width, H = height, C = channels, Wv = W - K + 1, Hv = H - K + 1;
     const size_t nh = size_t(H) * Wv * C, nv = size_t(Hv) * Wv * C, n = size_t(H) * W * C;
-    DeviceBuffer<double> h, coef, total;
+    DeviceBuffer<double>& h = scratch().moments;
+    DeviceBuffer<double>& coef = scratch().coef;
+    DeviceBuffer<double>& total = scratch().sums;
     h.resize(5 * nh);
     total.resize(1);
     total.zero(s);
@@ -257,16 +272,18 @@ double ssim_loss(const float* pred, const float* target, int width, int height, 
     return 1.0 - sum / double(nv);
 }
 
-void adam_step(float* params, const float* grads, float* m, float* v, size_t count, int64_t step, const optim::AdamSettings& st,
-               void* stream) {
+void adam_step(float* params, const float* grads, size_t rows, size_t stride, size_t col_begin, size_t col_end, float* m, float* v,
+               int64_t step, const optim::AdamSettings& st, void* stream) {
     if (step < 1) throw Error(Status::invalid_argument, "cuda::adam_step: step must be >= 1");
-    if (count == 0) return;
+    if (col_end > stride || col_begin >= col_end) throw Error(Status::invalid_argument, "cuda::adam_step: bad column range");
+    const size_t cols = col_end - col_begin;
+    if (rows == 0) return;
     // The same float constants as optim::adam_step.
     const double bc1 = 1.0 - std::pow(st.beta1, double(step));
     const double bc2 = 1.0 - std::pow(st.beta2, double(step));
     const cudaStream_t s = as_stream(stream);
-    adam_kernel<<<blocks_for(count), kThreads, 0, s>>>(params, grads, m, v, count, float(st.beta1), float(st.beta2), float(st.lr / bc1),
-                                                       float(1.0 / std::sqrt(bc2)), float(st.eps));
+    adam_kernel<<<blocks_for(rows * cols), kThreads, 0, s>>>(params, grads, m, v, rows, stride, col_begin, cols, float(st.beta1),
+                                                             float(st.beta2), float(st.lr / bc1), float(1.0 / std::sqrt(bc2)), float(st.eps));
     LANGSVR_CUDA_CHECK_LAUNCH("adam_kernel", s);
 }
 

@@ -121,6 +121,7 @@ uint64_t read_header(BinaryReader& r) {
 }  // namespace
 
 void Trainer::save_checkpoint(const std::string& path) const {
+    sync_host(true);  // the CUDA backend's parameters, moments and priority
     BinaryWriter w;
     for (int i = 0; i < 8; ++i) w.put<char>(kMagic[i]);
     w.put<uint32_t>(kVersion);
@@ -208,6 +209,9 @@ void Trainer::load_checkpoint(const std::string& path) {
     m_scene = std::move(s);
     m_state = std::move(st);
     if (modulated) m_language->modulation = std::move(modulation);
+    // The CUDA backend uploads the restored scene and moments before the next iteration.
+    m_host_stale = false;
+    m_device_stale = m_gpu_layout_changed = m_gpu != nullptr;
 }
 
 }  // namespace langsvr

@@ -28,6 +28,7 @@ struct Field {
 const std::vector<Field>& fields() {
     static const std::vector<Field> table = {
         LANGSVR_FIELD("iterations", o.iterations),
+        LANGSVR_FIELD("backend", o.backend),
         LANGSVR_FIELD("seed", o.seed),
         LANGSVR_FIELD("init_level", o.init_level),
         LANGSVR_FIELD("background_levels", o.background_levels),

@@ -1,7 +1,10 @@
 // SPDX-License-Identifier: Apache-2.0
 #include "langsvr/train/trainer.h"
 
+#include "../cuda/train_step_cuda.h"
+
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 
 #include <algorithm>
 #include <chrono>
@@ -41,6 +44,7 @@ std::vector<float> to_float_rgb(const Image8& image) {
 void validate_options(const TrainOptions& o) {
     auto bad = [](const std::string& what) { throw Error(Status::invalid_argument, "training options: " + what); };
     if (o.iterations < 1) bad(fmt::format("iterations must be >= 1 (got {})", o.iterations));
+    if (o.backend != "cpu" && o.backend != "cuda") bad(fmt::format("backend '{}' is not cpu or cuda", o.backend));
     if (o.init_level < 1 || o.init_level > 9) bad(fmt::format("init_level {} out of range 1..9", o.init_level));
     if (o.adapt_every < 1) bad("adapt_every must be >= 1");
     if (o.sh_degree_start < 0 || o.sh_degree_start > 3) bad("sh_degree_start out of range 0..3");
@@ -148,6 +152,36 @@ Trainer::Trainer(const Dataset& dataset, const TrainOptions& options) : m_datase
     m_scene.active_sh_degree = options.sh_degree_start;
     m_state.rng_state = options.seed * 0x9E3779B97F4A7C15ull + 1;
     m_state.priority.assign(m_scene.num_voxels(), 0.0);
+    if (options.backend == "cuda") setup_gpu();
+}
+
+Trainer::~Trainer() = default;
+
+void Trainer::setup_gpu() {
+    // What the GPU iteration implements: the RGB path (MSE, SSIM, the transmittance terms,
+    // distortion and colour concentration inside the rasterizer's backward pass).
+    std::vector<std::string> unsupported;
+    if (m_language) unsupported.push_back("language features (set feature_dim=0)");
+    if (m_options.lambda_depth_prior > 0) unsupported.push_back("lambda_depth_prior");
+    if (m_options.lambda_depth_normal > 0) unsupported.push_back("lambda_depth_normal");
+    if (!unsupported.empty())
+        throw Error(Status::unsupported, fmt::format("{}: the CUDA trainer trains RGB only; these options need backend=cpu: {}",
+                                                     m_dataset.source, fmt::join(unsupported, ", ")));
+    m_gpu = std::make_unique<cuda::CudaTrainStep>(0);
+    std::vector<std::vector<float>> images;
+    std::vector<const float*> pointers;
+    std::vector<std::pair<int, int>> sizes;
+    for (const View& v : m_dataset.train) {
+        images.push_back(to_float_rgb(v.image));
+        sizes.emplace_back(v.camera.width, v.camera.height);
+    }
+    for (const auto& img : images) pointers.push_back(img.data());
+    m_gpu->set_images(pointers, sizes);
+    m_device_stale = m_gpu_layout_changed = true;
+}
+
+std::string Trainer::backend_description() const {
+    return m_gpu ? "CUDA: " + m_gpu->device_name() : fmt::format("CPU, {} threads", num_threads());
 }
 
 void Trainer::check_memory_budget(int feature_channels) const {
@@ -361,24 +395,9 @@ uint32_t Trainer::next_view() {
     return m_state.view_order[pos];
 }
 
-bool Trainer::step(TrainProgress* progress) {
-    if (m_state.iteration >= m_options.iterations) return false;
-    const auto start = Clock::now();
-    const uint32_t view_index = next_view();
+double Trainer::cpu_iteration(uint32_t view_index, const raster::RenderSettings& settings, bool use_language, bool lifting, int it,
+                              double& mse) {
     const View& view = m_dataset.train[view_index];
-    const int it = ++m_state.iteration;
-    // Two-stage mode: RGB only first, then the language fields alone on the frozen reconstruction.
-    const bool two_stage = m_options.language_stage_from > 0;
-    const bool lifting = two_stage && it > int(m_options.language_stage_from * m_options.iterations);
-    const bool use_language = m_language.has_value() && (!two_stage || lifting);
-    raster::RenderSettings settings = render_settings();
-    settings.lambda_color_concentration = m_options.lambda_color_concentration;
-    settings.language_moves_geometry = m_options.language_moves_geometry;
-    if (it > int(m_options.distortion_from * m_options.iterations)) {
-        settings.lambda_distortion = m_options.lambda_distortion;
-        settings.distortion_unit = 0.5 * m_scene.inside_extent;  // the main region's radius
-    }
-
     raster::RenderResult<float> fwd;
     fwd.keep_hits = true;  // the backward pass follows at once
     const raster::SceneParams<float> params = params_of(m_scene);
@@ -409,7 +428,7 @@ bool Trainer::step(TrainProgress* progress) {
         features = m_f.data();
     }
     std::vector<float> dL_drgb(fwd.rgb.size(), 0.0f);
-    const double mse = loss::mse(image, target.data(), W, H, 3, dL_drgb.data(), 1.0);
+    mse = loss::mse(image, target.data(), W, H, 3, dL_drgb.data(), 1.0);
     double total = mse;
     if (m_options.lambda_ssim > 0 && W >= 11 && H >= 11)
         total += m_options.lambda_ssim * loss::ssim_loss(image, target.data(), W, H, 3, dL_drgb.data(), m_options.lambda_ssim);
@@ -523,6 +542,70 @@ bool Trainer::step(TrainProgress* progress) {
             optim::adam_step(*params[g], *grads_m[g], m_state.modulation[g], adam);
     }
 
+    return total;
+}
+
+double Trainer::gpu_iteration(uint32_t view_index, const raster::RenderSettings& settings, int it, double& mse) {
+    sync_device();
+    const double lr_scale = it > int(m_options.lr_decay_at * m_options.iterations) ? 0.1 : 1.0;
+    cuda::TrainStepSettings g;
+    g.render = settings;
+    g.lambda_ssim = m_options.lambda_ssim;
+    g.lambda_t_concentrate = m_options.lambda_t_concentrate;
+    g.lambda_t_inside = m_options.lambda_t_inside;
+    g.lr_density = m_options.lr_density * lr_scale;
+    g.lr_sh0 = m_options.lr_sh0 * lr_scale;
+    g.lr_shs = m_options.lr_shs * lr_scale;
+    g.update_shs = m_scene.active_sh_degree > 0;
+    const cuda::TrainStepResult r = m_gpu->step(int(view_index), m_dataset.train[view_index].camera, g);
+    m_host_stale = true;
+    mse = r.mse;
+    return r.total;
+}
+
+void Trainer::sync_host(bool with_moments) const {
+    if (!m_gpu) return;
+    if (m_host_stale) {
+        m_gpu->download_params(m_scene.fields.density, m_scene.fields.sh);
+        m_gpu->take_priority(m_state.priority);
+        m_host_stale = false;
+    }
+    if (with_moments) m_gpu->download_moments(m_state.density, m_state.sh0, m_state.shs);
+}
+
+void Trainer::sync_device() {
+    if (!m_gpu || !m_device_stale) return;
+    if (m_gpu_layout_changed) {
+        m_gpu->set_scene(m_scene.grid, m_scene.fields.density, m_scene.fields.sh);
+        m_gpu->set_moments(m_state.density, m_state.sh0, m_state.shs);
+        m_gpu_layout_changed = false;
+    } else {
+        m_gpu->set_params(m_scene.fields.density, m_scene.fields.sh);
+    }
+    m_device_stale = false;
+}
+
+bool Trainer::step(TrainProgress* progress) {
+    if (m_state.iteration >= m_options.iterations) return false;
+    const auto start = Clock::now();
+    const uint32_t view_index = next_view();
+    const int it = ++m_state.iteration;
+    // Two-stage mode: RGB only first, then the language fields alone on the frozen reconstruction.
+    const bool two_stage = m_options.language_stage_from > 0;
+    const bool lifting = two_stage && it > int(m_options.language_stage_from * m_options.iterations);
+    const bool use_language = m_language.has_value() && (!two_stage || lifting);
+    raster::RenderSettings settings = render_settings();
+    settings.lambda_color_concentration = m_options.lambda_color_concentration;
+    settings.language_moves_geometry = m_options.language_moves_geometry;
+    if (it > int(m_options.distortion_from * m_options.iterations)) {
+        settings.lambda_distortion = m_options.lambda_distortion;
+        settings.distortion_unit = 0.5 * m_scene.inside_extent;  // the main region's radius
+    }
+
+    double mse = 0, total = 0;
+    if (m_gpu) total = gpu_iteration(view_index, settings, it, mse);
+    else total = cpu_iteration(view_index, settings, use_language, lifting, it, mse);
+
     TrainProgress local;
     TrainProgress& p = progress ? *progress : local;
     p.event.clear();
@@ -550,6 +633,7 @@ bool Trainer::step(TrainProgress* progress) {
 void Trainer::adapt_structure(TrainProgress* progress) {
     const int it = m_state.iteration, total = m_options.iterations;
     const int first = scaled(m_options.adapt_every);
+    sync_host(false);  // the GPU's parameters and priority, when it trains
     const size_t before = m_scene.num_voxels();
     std::string event;
 
@@ -557,11 +641,15 @@ void Trainer::adapt_structure(TrainProgress* progress) {
     raster::RenderSettings stats = render_settings();
     stats.track_max_weight = true;
     std::vector<float> max_w(before, 0.0f);
-    const raster::SceneParams<float> params = params_of(m_scene);
-    for (const Camera& cam : m_train_cameras) {
-        raster::RenderResult<float> r;
-        raster::render_forward(m_scene.grid, params, cam, stats, 0u, r);
-        for (size_t v = 0; v < before; ++v) max_w[v] = std::max(max_w[v], r.max_weight[v]);
+    if (m_gpu) {
+        m_gpu->max_weights(m_train_cameras, stats, max_w);
+    } else {
+        const raster::SceneParams<float> params = params_of(m_scene);
+        for (const Camera& cam : m_train_cameras) {
+            raster::RenderResult<float> r;
+            raster::render_forward(m_scene.grid, params, cam, stats, 0u, r);
+            for (size_t v = 0; v < before; ++v) max_w[v] = std::max(max_w[v], r.max_weight[v]);
+        }
     }
 
     if (it <= int(m_options.prune_until * total)) {
@@ -617,6 +705,7 @@ void Trainer::adapt_structure(TrainProgress* progress) {
     m_state.shs.reset(0);
     m_state.feature.reset(0);
     m_state.confidence.reset(0);
+    m_device_stale = m_gpu_layout_changed = true;
     if (progress && !event.empty()) progress->event = fmt::format("{} -> {} voxels", event, m_scene.num_voxels());
 }
 

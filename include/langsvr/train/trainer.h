@@ -31,8 +31,16 @@
 
 namespace langsvr {
 
+namespace cuda {
+class CudaTrainStep;
+}
+
 struct TrainOptions {
     int iterations = 20000;
+    /// "cpu" or "cuda": where the iterations run. The CUDA trainer keeps the scene, gradients,
+    /// Adam moments and training images on the GPU and trains the RGB path (no language, depth
+    /// prior or depth-normal terms: Error(unsupported) at construction); docs/cuda.md#training.
+    std::string backend = "cpu";
     uint64_t seed = 1;
     // Initialization
     int init_level = 6;            ///< inside block of (2^init_level)^3 voxels
@@ -186,9 +194,25 @@ public:
     /// One iteration; returns false when training is complete.
     bool step(TrainProgress* progress = nullptr);
 
-    const VoxelScene& scene() const { return m_scene; }
-    VoxelScene& scene() { return m_scene; }
+    ~Trainer();
+    Trainer(const Trainer&) = delete;
+    Trainer& operator=(const Trainer&) = delete;
+
+    /// The scene being trained. With the CUDA backend the GPU holds the newest parameters: both
+    /// accessors download them first (a copy of density and SH), and changes made through the
+    /// non-const one are uploaded before the next iteration.
+    const VoxelScene& scene() const {
+        sync_host(false);
+        return m_scene;
+    }
+    VoxelScene& scene() {
+        sync_host(false);
+        m_device_stale = true;
+        return m_scene;
+    }
     const TrainState& state() const { return m_state; }
+    /// "CPU, N threads" or "CUDA: <device>".
+    std::string backend_description() const;
     const TrainOptions& options() const { return m_options; }
     raster::RenderSettings render_settings() const;
     /// The language model being trained (codec fitted to the training rows, levels, text
@@ -218,11 +242,22 @@ private:
                          std::vector<float>& dL_dconfidence);
     void adapt_structure(TrainProgress* progress);
     uint32_t next_view();
+    /// One iteration's losses, backward pass and Adam steps; return the loss, set mse.
+    double cpu_iteration(uint32_t view_index, const raster::RenderSettings& settings, bool use_language, bool lifting, int it,
+                         double& mse);
+    double gpu_iteration(uint32_t view_index, const raster::RenderSettings& settings, int it, double& mse);
+    void setup_gpu();
+    /// CUDA backend: copy the GPU's parameters and priority (and with_moments the Adam moments)
+    /// into m_scene / m_state; upload m_scene (and m_state's moments) when they changed here.
+    void sync_host(bool with_moments) const;
+    void sync_device();
 
     const Dataset& m_dataset;
     TrainOptions m_options;
-    VoxelScene m_scene;
-    TrainState m_state;
+    // mutable: with the CUDA backend the device holds the newest parameters, moments and
+    // priority, and const accessors (scene(), save_checkpoint) refresh these copies first.
+    mutable VoxelScene m_scene;
+    mutable TrainState m_state;
     std::vector<Camera> m_train_cameras;
     std::vector<float> m_grad_density, m_grad_sh, m_grad_feature, m_grad_confidence;  ///< reused every step
     std::optional<SceneLanguage> m_language;
@@ -231,6 +266,10 @@ private:
     FeatureModulation::Workspace m_modulation_ws;  ///< reused every step
     /// Per training view: its feature rows encoded to the latent, [rows, k].
     std::vector<std::vector<float>> m_view_latents;
+    std::unique_ptr<cuda::CudaTrainStep> m_gpu;  ///< the CUDA backend, or null
+    mutable bool m_host_stale = false;  ///< the GPU holds newer parameters than m_scene
+    bool m_device_stale = false;        ///< m_scene changed on the host: upload before the next iteration
+    bool m_gpu_layout_changed = false;  ///< ... with a new grid (set_scene rather than set_params)
 };
 
 /// Reads only the scene stored in a training checkpoint (for rendering and evaluation).

@@ -30,10 +30,12 @@ double l1(const float* pred, const float* target, int width, int height, int cha
 double ssim_loss(const float* pred, const float* target, int width, int height, int channels, float* dL_dpred, double weight,
                  void* stream);
 
-/// optim::adam_step on a device array of `count` values with device moments m and v (of the same
-/// count), for step number `step` (1 for the first step: the caller counts, as AdamState::step
-/// after its increment). Bit-equal to the CPU step (same float operations, no contraction).
-void adam_step(float* params, const float* grads, float* m, float* v, size_t count, int64_t step,
-               const optim::AdamSettings& settings, void* stream);
+/// optim::adam_step on device memory: columns [col_begin, col_end) of a row-major [rows, stride]
+/// array (a flat array is rows = n, stride = 1, columns [0, 1)), with device moments m and v of
+/// rows x (col_end - col_begin) values, for step number `step` (1 for the first step: the caller
+/// counts, as AdamState::step after its increment). Bit-equal to the CPU step (the same float
+/// operations, no contraction).
+void adam_step(float* params, const float* grads, size_t rows, size_t stride, size_t col_begin, size_t col_end, float* m, float* v,
+               int64_t step, const optim::AdamSettings& settings, void* stream);
 
 }  // namespace langsvr::cuda

@@ -112,26 +112,36 @@ TEST_CASE("CUDA training kernels: SSIM loss and gradient equal the CPU's") {
 #endif
 }
 
-TEST_CASE("CUDA training kernels: the Adam step is bit-equal to the CPU's over several steps") {
+TEST_CASE("CUDA training kernels: the Adam step is bit-equal to the CPU's over several steps, flat and on column blocks") {
     if (!gpu_or_skip()) return;
 #if defined(LANGSVR_HAS_CUDA)
     std::mt19937_64 rng(503);
-    const size_t n = 100003;
-    std::vector<float> params = uniform(rng, n, -2, 2);
-    optim::AdamState state;
-    optim::AdamSettings settings;
-    settings.lr = 0.02;
-    const DeviceCopy dp(params), dm(std::vector<float>(n, 0.0f)), dv(std::vector<float>(n, 0.0f));
-    for (int step = 1; step <= 4; ++step) {
-        const std::vector<float> grads = uniform(rng, n, -1, 1);
-        optim::adam_step(params, grads, state, settings);
-        const DeviceCopy dg(grads);
-        cuda::adam_step(dp.ptr, dg.ptr, dm.ptr, dv.ptr, n, step, settings, nullptr);
+    const size_t rows = 20011, stride = 48;
+    std::vector<float> params = uniform(rng, rows * stride, -2, 2);
+    // A flat group (all values) and the SH layout's two column blocks, [0, 3) and [3, 48).
+    struct Group {
+        size_t stride, begin, end;
+    };
+    for (const Group g : {Group{1, 0, 1}, Group{stride, 0, 3}, Group{stride, 3, stride}}) {
+        INFO("stride " << g.stride << " columns [" << g.begin << ", " << g.end << ")");
+        const size_t r = g.stride == 1 ? rows * stride : rows, cols = g.end - g.begin;
+        optim::AdamState state;
+        optim::AdamSettings settings;
+        settings.lr = 0.02;
+        const DeviceCopy dp(params), dm(std::vector<float>(r * cols, 0.0f)), dv(std::vector<float>(r * cols, 0.0f));
+        std::vector<float> host = params;
+        for (int step = 1; step <= 4; ++step) {
+            const std::vector<float> grads = uniform(rng, rows * stride, -1, 1);
+            optim::adam_step(host.data(), grads.data(), r, g.stride, g.begin, g.end, state, settings);
+            const DeviceCopy dg(grads);
+            cuda::adam_step(dp.ptr, dg.ptr, r, g.stride, g.begin, g.end, dm.ptr, dv.ptr, step, settings, nullptr);
+        }
+        CHECK(cudaDeviceSynchronize() == cudaSuccess);
+        CHECK(dp.host() == host);
+        CHECK(dm.host() == state.m);
+        CHECK(dv.host() == state.v);
+        LANGSVR_CHECK_ERROR_CONTAINS(cuda::adam_step(dp.ptr, dp.ptr, r, g.stride, g.begin, g.end, dm.ptr, dv.ptr, 0, settings, nullptr),
+                                     "step must be >= 1");
     }
-    CHECK(cudaDeviceSynchronize() == cudaSuccess);
-    CHECK(dp.host() == params);
-    CHECK(dm.host() == state.m);
-    CHECK(dv.host() == state.v);
-    LANGSVR_CHECK_ERROR_CONTAINS(cuda::adam_step(dp.ptr, dp.ptr, dm.ptr, dv.ptr, n, 0, settings, nullptr), "step must be >= 1");
 #endif
 }
