@@ -100,7 +100,7 @@ int run(int argc, char** argv) {
     Trainer trainer(data, o);
     const double init_seconds = std::chrono::duration<double>(Clock::now() - init_start).count();
     const size_t initial_voxels = trainer.scene().num_voxels();
-    fmt::print("training {} iterations from {} voxels on {} threads\n", iterations, initial_voxels, threads);
+    fmt::print("training {} iterations from {} voxels on {}\n", iterations, initial_voxels, trainer.backend_description());
     std::fflush(stdout);
 
     const auto train_start = Clock::now();
@@ -160,6 +160,7 @@ int run(int argc, char** argv) {
     const double peak_mb = peak_rss_mb();
     nlohmann::json j = {
         {"program", "bench_train"},
+        {"backend", trainer.backend_description()},
         {"dataset", spec},
         {"dataset_source", data.source},
         {"image_width", first.width},

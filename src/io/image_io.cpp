@@ -99,16 +99,28 @@ void check_jpeg_huffman_tables(const uint8_t* p, size_t n, const std::string& so
 
 uint32_t load_be32(const uint8_t* p) { return uint32_t(p[0]) << 24 | uint32_t(p[1]) << 16 | uint32_t(p[2]) << 8 | uint32_t(p[3]); }
 
-// stb_image 2.27 allocates a PNG chunk's declared length before reading it (an IDAT claiming
-// 1.28 GB in a 100-byte file: found by fuzz_image), so every chunk up to IEND must lie inside
-// the file first: length, type, then that many data bytes (the CRC may be cut off; stb skips it).
+// Two faults of stb_image 2.27 with PNG chunks, both found by fuzz_image:
+//  - it allocates a chunk's declared length before reading it (an IDAT claiming 1.28 GB in a
+//    100-byte file), so every chunk up to IEND must lie inside the file first: length, type,
+//    then that many data bytes (the CRC may be cut off; stb skips it);
+//  - an empty IDAT before any image data makes it copy zero bytes to a null buffer
+//    (memcpy(NULL, ..., 0): undefined behaviour), so such files are refused as unsupported.
 void check_png_chunks(const uint8_t* p, size_t n, const std::string& source) {
+    bool image_data = false;
     for (size_t pos = 8; pos + 8 <= n;) {
         const uint32_t length = load_be32(p + pos);
         const std::string type(reinterpret_cast<const char*>(p + pos + 4), 4);
         if (length > n - pos - 8)
             throw Error(Status::format_error, fmt::format("{}: corrupt PNG: chunk '{}' at byte {} declares {} bytes, more than the {} left",
                                                           source, type, pos, length, n - pos - 8));
+        if (type == "IDAT") {
+            if (length == 0 && !image_data)
+                throw Error(Status::unsupported,
+                            fmt::format("{}: PNG whose first IDAT chunk (byte {}) is empty: the PNG decoder (stb_image 2.27) cannot "
+                                        "read it safely; re-save the image",
+                                        source, pos));
+            image_data = true;
+        }
         if (type == "IEND") return;
         pos += 12 + size_t(length);
     }

@@ -351,7 +351,7 @@ double Trainer::language_loss(size_t view_index, const float* feature, const flo
 
 Scene Trainer::export_scene() const {
     Scene out;
-    out.voxels = m_scene;
+    out.voxels = scene();
     out.language = m_language;
     for (const View& v : m_dataset.train) out.cameras.push_back({v.name, "train", v.camera});
     for (const View& v : m_dataset.test) out.cameras.push_back({v.name, "test", v.camera});

@@ -271,7 +271,7 @@ int cmd_train(int argc, char** argv) {
         pictures.resume_from(trainer.state().iteration);
         fmt::print("resumed from {} at iteration {}\n", o.checkpoint_path, trainer.state().iteration);
     }
-    fmt::print("training {} iterations from {} voxels\n", iterations, trainer.scene().num_voxels());
+    fmt::print("training {} iterations from {} voxels on {}\n", iterations, trainer.scene().num_voxels(), trainer.backend_description());
     const raster::RenderSettings s = trainer.render_settings();
     if (trainer.state().iteration == 0) pictures.snapshot(0, trainer.scene(), s);
     trainer.run([&](const TrainProgress& p) {

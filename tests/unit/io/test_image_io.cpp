@@ -307,6 +307,25 @@ TEST_CASE("a PNG chunk longer than the file is refused before stb allocates it")
     CHECK(decode_image8(reinterpret_cast<const uint8_t*>(good.data()), good.size() - 4, "a.png").width == 5);
 }
 
+TEST_CASE("a PNG whose first IDAT chunk is empty is refused before stb copies into a null buffer") {
+    // Found by fuzz_image (tests/fuzz/corpus/image/regress-png-empty-idat): stb_image 2.27 then
+    // calls memcpy(NULL, ..., 0), undefined behaviour that UBSan reports.
+    TempDir dir;
+    write_png(dir.file("a.png"), pattern_image(5, 7, 3, 4));
+    const std::string png = read_all(dir.file("a.png"));
+    const size_t idat = png.find("IDAT") - 4;
+    // An empty IDAT (length 0, type, CRC) inserted before the real one.
+    const std::string empty_idat("\0\0\0\0IDAT\x35\xaf\x06\x1e", 12);
+    const std::string bad = png.substr(0, idat) + empty_idat + png.substr(idat);
+    const auto* p = reinterpret_cast<const uint8_t*>(bad.data());
+    LANGSVR_CHECK_ERROR_STATUS(decode_image8(p, bad.size(), "empty.png"), Status::unsupported);
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image8(p, bad.size(), "empty.png"), "empty.png: PNG whose first IDAT chunk (byte 33) is empty");
+    // An empty IDAT after the image data is harmless to stb and still read.
+    const size_t iend = png.find("IEND") - 4;
+    const std::string later = png.substr(0, iend) + empty_idat + png.substr(iend);
+    CHECK(decode_image8(reinterpret_cast<const uint8_t*>(later.data()), later.size(), "later.png").width == 5);
+}
+
 TEST_CASE("an EXR attribute whose declared size differs from what OpenEXR reads is refused") {
     // Found by fuzz_image (tests/fuzz/corpus/image/regress-exr-chlist-size): OpenEXR reads a channel
     // list by its content, not its declared size, so it read the rest of that value as further
