@@ -143,6 +143,20 @@ inline void print_table(const std::vector<std::pair<std::string, std::string>>& 
     std::fflush(stdout);
 }
 
+/// The end of every bench run: the provenance rows (threads, machine, commit, date) after `rows`,
+/// the table printed, and the JSON written atomically to `json_path`.
+inline void finish_report(std::vector<std::pair<std::string, std::string>> rows, const nlohmann::json& j, const std::string& json_path,
+                          int threads) {
+    rows.emplace_back("threads", fmt::format("{}", threads));
+    rows.emplace_back("machine", fmt::format("{} (nproc {})", cpu_model(), available_cpus()));
+    rows.emplace_back("git commit", LANGSVR_GIT_COMMIT);
+    rows.emplace_back("date (UTC)", j["date_utc"].get<std::string>());
+    fmt::print("\n");
+    print_table(rows);
+    write_json_atomic(json_path, j);
+    fmt::print("\nresults written to {}\n", json_path);
+}
+
 /// Runs a bench's body with the shared error handling: exit code 2 for bad arguments, 1 for
 /// other errors, each with a message naming the program.
 template <class Body>

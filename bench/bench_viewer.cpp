@@ -138,14 +138,7 @@ int run(int argc, char** argv) {
         {"frame size", fmt::format("{}x{}, {} frames per view along an orbit", width, height, frames)},
     };
     head.insert(head.end(), rows.begin(), rows.end());
-    head.emplace_back("threads", fmt::format("{}", threads));
-    head.emplace_back("machine", fmt::format("{} (nproc {})", cpu_model(), available_cpus()));
-    head.emplace_back("git commit", LANGSVR_GIT_COMMIT);
-    head.emplace_back("date (UTC)", j["date_utc"].get<std::string>());
-    fmt::print("\n");
-    print_table(head);
-    write_json_atomic(json_path, j);
-    fmt::print("\nresults written to {}\n", json_path);
+    finish_report(std::move(head), j, json_path, threads);
     return 0;
 }
 

@@ -9,6 +9,7 @@
 #include <string>
 
 #include "cuda_check.h"
+#include "block_reduce.cuh"
 #include "device_buffer.h"
 #include "langsvr/render/rasterizer_cuda.h"
 #include "langsvr/train/training_kernels_cuda.h"
@@ -34,15 +35,7 @@ __global__ void transmittance_loss_kernel(const float* __restrict__ T, size_t n,
         v = inv_n * (lc * t * t * (1 - t) * (1 - t) + li * t * t);
         dT[i] = float(inv_n * (lc * 2 * t * (1 - t) * (1 - 2 * t) + li * 2 * t));
     }
-    __shared__ double partial[kThreads / 32];
-    for (int o = 16; o > 0; o /= 2) v += __shfl_down_sync(0xffffffffu, v, o);
-    if (threadIdx.x % 32 == 0) partial[threadIdx.x / 32] = v;
-    __syncthreads();
-    if (threadIdx.x < 32) {
-        v = threadIdx.x < blockDim.x / 32 ? partial[threadIdx.x] : 0.0;
-        for (int o = 16; o > 0; o /= 2) v += __shfl_down_sync(0xffffffffu, v, o);
-        if (threadIdx.x == 0) atomicAdd(total, v);
-    }
+    gpu_reduce::block_sum_into<kThreads>(v, total);
 }
 
 __global__ void max_into_kernel(const float* __restrict__ w, size_t n, float* __restrict__ out) {

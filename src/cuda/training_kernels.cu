@@ -9,6 +9,7 @@
 #include <string>
 
 #include "cuda_check.h"
+#include "block_reduce.cuh"
 #include "device_buffer.h"
 #include "langsvr/loss/ssim_math.h"
 #include "langsvr/train/training_kernels_cuda.h"
@@ -36,18 +37,7 @@ Scratch& scratch() {
 }
 unsigned blocks_for(size_t n) { return unsigned((n + kThreads - 1) / kThreads); }
 
-/// Adds a block's double values into *total (one atomic per block).
-__device__ void block_sum_into(double v, double* total) {
-    __shared__ double partial[kThreads / 32];
-    for (int o = 16; o > 0; o /= 2) v += __shfl_down_sync(0xffffffffu, v, o);
-    if (threadIdx.x % 32 == 0) partial[threadIdx.x / 32] = v;
-    __syncthreads();
-    if (threadIdx.x < 32) {
-        v = threadIdx.x < blockDim.x / 32 ? partial[threadIdx.x] : 0.0;
-        for (int o = 16; o > 0; o /= 2) v += __shfl_down_sync(0xffffffffu, v, o);
-        if (threadIdx.x == 0) atomicAdd(total, v);
-    }
-}
+__device__ void block_sum_into(double v, double* total) { gpu_reduce::block_sum_into<kThreads>(v, total); }
 
 __global__ void mask_sum_kernel(const float* __restrict__ mask, size_t pixels, double* total) {
     const size_t i = size_t(blockIdx.x) * blockDim.x + threadIdx.x;

@@ -3,9 +3,26 @@
 
 #include <algorithm>
 
+#include <random>
+
 #include "langsvr/grid/voxel_scene.h"
+#include "langsvr/synth/lexicon_encoder.h"
 
 namespace langsvr::test {
+
+FeatureCodec ball_mug_wall_codec(uint64_t seed) {
+    const synth::LexiconTextEncoder lex(512);
+    std::mt19937_64 rng(seed);
+    std::normal_distribution<double> g(0, 0.05);
+    std::vector<float> rows;
+    for (int i = 0; i < 100; ++i)
+        for (const char* w : {"ball", "mug", "wall"}) {
+            std::vector<float> v = lex.encode(w);
+            for (float& x : v) x += float(g(rng));
+            rows.insert(rows.end(), v.begin(), v.end());
+        }
+    return fit_pca_codec(rows.data(), 300, 512, 4);
+}
 
 Scene block_language_scene(const FeatureCodec& codec, const std::vector<float>& vec, const std::vector<uint8_t>& solid,
                            const std::vector<float>& other) {

@@ -74,17 +74,8 @@ TEST_CASE("scene query: the 3D mask keeps relevant opaque voxels and groups them
     // 512-d word vectors: unrelated words have |cos| ~ 0.04, so an unrelated query stays far
     // below the 0.9 threshold used here (sigmoid(10 * 0.2) = 0.88) while the encoded word gives ~1.
     const synth::LexiconTextEncoder lex(512);
-    std::mt19937_64 rng(22);
-    // The codec spans the two words' directions (and noise), so both are representable.
-    std::vector<float> rows;
-    std::normal_distribution<double> g(0, 0.05);
-    for (int i = 0; i < 100; ++i)
-        for (const char* w : {"ball", "mug", "wall"}) {
-            std::vector<float> v = lex.encode(w);
-            for (float& x : v) x += float(g(rng));
-            rows.insert(rows.end(), v.begin(), v.end());
-        }
-    const FeatureCodec codec = fit_pca_codec(rows.data(), 300, 512, 4);
+    // The codec spans the words' directions (and noise), so they are representable.
+    const FeatureCodec codec = test::ball_mug_wall_codec(22);
     // Two separated groups of "ball" voxels (corners of the 4^3 block) plus empty space.
     std::vector<uint8_t> solid(64, 0);
     Scene probe;

@@ -27,15 +27,7 @@ namespace {
 Scene ball_scene() {
     const synth::LexiconTextEncoder lex(512);
     std::mt19937_64 rng(31);
-    std::normal_distribution<double> g(0, 0.05);
-    std::vector<float> rows;
-    for (int i = 0; i < 100; ++i)
-        for (const char* w : {"ball", "mug", "wall"}) {
-            std::vector<float> v = lex.encode(w);
-            for (float& x : v) x += float(g(rng));
-            rows.insert(rows.end(), v.begin(), v.end());
-        }
-    const FeatureCodec codec = fit_pca_codec(rows.data(), 300, 512, 4);
+    const FeatureCodec codec = test::ball_mug_wall_codec(31);
     Scene probe;
     probe.voxels.grid = Grid::dense({0, 0, 0}, 1.0, 2);
     std::vector<uint8_t> solid(64, 0);
