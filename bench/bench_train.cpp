@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "bench_common.h"
@@ -99,7 +100,7 @@ int run(int argc, char** argv) {
     const auto init_start = Clock::now();
     Trainer trainer(data, o);
     const double init_seconds = std::chrono::duration<double>(Clock::now() - init_start).count();
-    const size_t initial_voxels = trainer.scene().num_voxels();
+    const size_t initial_voxels = std::as_const(trainer).scene().num_voxels();
     fmt::print("training {} iterations from {} voxels on {}\n", iterations, initial_voxels, trainer.backend_description());
     std::fflush(stdout);
 
@@ -115,7 +116,7 @@ int run(int argc, char** argv) {
         }
         if (eval_every > 0 && p.iteration % eval_every == 0 && p.iteration < iterations && !data.test.empty()) {
             const auto eval_start = Clock::now();
-            const EvalResult mid = evaluate_views(trainer.scene(), data.test, trainer.render_settings());
+            const EvalResult mid = evaluate_views(std::as_const(trainer).scene(), data.test, trainer.render_settings());
             curve_seconds += std::chrono::duration<double>(Clock::now() - eval_start).count();
             curve.push_back({{"iteration", p.iteration}, {"psnr", mid.psnr}, {"ssim", mid.ssim}, {"voxels", p.voxels},
                              {"train_seconds", p.elapsed_seconds}});
@@ -125,7 +126,7 @@ int run(int argc, char** argv) {
     }
     const double train_seconds = std::chrono::duration<double>(Clock::now() - train_start).count() - curve_seconds;
 
-    const VoxelScene& scene = trainer.scene();
+    const VoxelScene& scene = std::as_const(trainer).scene();
     const raster::RenderSettings settings = trainer.render_settings();
 
     nlohmann::json eval = nullptr;

@@ -54,6 +54,7 @@ endforeach()
 # The CLI tests talk to `langsvr serve` over HTTP.
 if(TARGET test_cli AND TARGET langsvr_httplib)
   target_link_libraries(test_cli PRIVATE langsvr_httplib)
+  target_compile_definitions(test_cli PRIVATE LANGSVR_TEST_HAS_HTTPLIB=1)
 endif()
 
 # The concurrency test queries one scene from many threads through the C ABI (the shared

@@ -9,6 +9,7 @@ namespace langsvr::gpu_reduce {
 /// thread of the block must call it; blockDim.x must be a multiple of 32 and at most kMaxThreads.
 template <int kMaxThreads>
 __device__ void block_sum_into(double v, double* total) {
+    static_assert(kMaxThreads % 32 == 0 && kMaxThreads <= 1024, "whole warps, at most 1024 threads");
     __shared__ double partial[kMaxThreads / 32];
     for (int o = 16; o > 0; o /= 2) v += __shfl_down_sync(0xffffffffu, v, o);
     if (threadIdx.x % 32 == 0) partial[threadIdx.x / 32] = v;

@@ -166,6 +166,9 @@ struct VoxelRelevancyGpu::Impl {
 
     void activate() const { LANGSVR_CUDA_CHECK(cudaSetDevice(device)); }
     ~Impl() {
+        // Queued copies into `pinned` must finish before it is freed (a query may have thrown).
+        (void)cudaSetDevice(device);
+        if (stream) (void)cudaStreamSynchronize(stream);
         if (pinned) (void)cudaFreeHost(pinned);
         if (start) (void)cudaEventDestroy(start);
         if (stop) (void)cudaEventDestroy(stop);
@@ -205,6 +208,9 @@ VoxelRelevancyGpu::VoxelRelevancyGpu(int device, const float* latents, size_t co
     if (!decoder.empty())
         for (auto& s : m->scratch) s.resize(std::min(kDecodeRows, std::max<size_t>(count, 1)) * widest);
     LANGSVR_CUDA_CHECK(cudaMallocHost(reinterpret_cast<void**>(&m->pinned), std::max<size_t>(count, 1) * sizeof(float)));
+    // Both events recorded once, so last_device_ms() is defined (0) before the first query.
+    LANGSVR_CUDA_CHECK(cudaEventRecord(m->start, m->stream));
+    LANGSVR_CUDA_CHECK(cudaEventRecord(m->stop, m->stream));
     LANGSVR_CUDA_CHECK(cudaStreamSynchronize(m->stream));
 }
 
@@ -224,6 +230,7 @@ void VoxelRelevancyGpu::add_linear_level(int offset, const LinearProjectionView&
     std::memcpy(packed.data(), p.Bq, sizeof(double) * size_t(p.phrases) * p.k);
     std::memcpy(packed.data() + size_t(p.phrases) * p.k, p.Bm, sizeof(double) * p.k);
     std::memcpy(packed.data() + size_t(p.phrases) * p.k + p.k, p.mean_q, sizeof(double) * p.phrases);
+    if (m->count == 0) return;
     m->projection.upload(packed.data(), packed.size(), m->stream);
     const double* base = m->projection.data();
     const unsigned threads = 256;
@@ -239,6 +246,7 @@ void VoxelRelevancyGpu::add_decoded_level(int offset, const float* phrases, int 
     m->activate();
     if (m->decoder.empty()) throw Error(Status::internal, "CudaSceneQuery: no decoder was uploaded");
     if (num_phrases < 1 || num_phrases > kMaxPhrases) throw Error(Status::invalid_argument, "CudaSceneQuery: 1 to 8 phrases");
+    if (m->count == 0) return;
     const int dim = m->decoder.back().out;
     m->phrases.upload(phrases, size_t(num_phrases) * dim, m->stream);
     for (size_t first = 0; first < m->count; first += kDecodeRows) {
@@ -265,6 +273,12 @@ void VoxelRelevancyGpu::add_decoded_level(int offset, const float* phrases, int 
 
 void VoxelRelevancyGpu::finish(const MaskRule& rule, float* relevancy, std::vector<uint32_t>& masked) {
     m->activate();
+    masked.clear();
+    if (m->count == 0) {
+        LANGSVR_CUDA_CHECK(cudaEventRecord(m->stop, m->stream));
+        LANGSVR_CUDA_CHECK(cudaStreamSynchronize(m->stream));
+        return;
+    }
     const unsigned init[2] = {0xffffffffu, 0u};
     m->range.upload(init, 2, m->stream);
     m->masked_count.zero(m->stream);

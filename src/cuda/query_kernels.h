@@ -54,7 +54,9 @@ public:
     /// downloads the relevancy into `relevancy` [count] and the masked voxels, ascending, into
     /// `masked`. Synchronizes.
     void finish(const MaskRule& rule, float* relevancy, std::vector<uint32_t>& masked);
-    /// Milliseconds of the device work of the last query (relevancy passes + mask), by events.
+    /// Milliseconds from reset() to the end of finish()'s device work for the last query, by
+    /// events: the relevancy passes and the mask, and the small uploads between them (0 before
+    /// the first query).
     double last_device_ms() const;
 
     struct Impl;

@@ -210,12 +210,13 @@ void CudaTrainStep::max_weights(const std::vector<Camera>& cameras, const raster
     const cudaStream_t s = m->stream();
     m->max_w.resize(m->num_voxels);
     m->max_w.zero(s);
+    max_weight.assign(m->num_voxels, 0.0f);
+    if (m->num_voxels == 0) return;
     for (const Camera& cam : cameras) {
         m->raster.render_forward(cam, stats, 0u);
         max_into_kernel<<<blocks_for(m->num_voxels), kThreads, 0, s>>>(m->raster.device_outputs().max_weight, m->num_voxels, m->max_w.data());
         LANGSVR_CUDA_CHECK_LAUNCH("max_into_kernel", s);
     }
-    max_weight.resize(m->num_voxels);
     m->max_w.download(max_weight.data(), m->num_voxels, s);
     LANGSVR_CUDA_CHECK(cudaStreamSynchronize(s));
 }

@@ -27,7 +27,9 @@ cudaStream_t as_stream(void* s) { return static_cast<cudaStream_t>(s); }
 
 /// Grow-only scratch of the calling thread, so that a training loop allocates nothing per
 /// iteration (cudaFree would also synchronize the device). Every function here synchronizes its
-/// stream before returning, so the scratch is free again when the next call starts.
+/// stream before returning, so the scratch is free again when the next call starts. It lives on
+/// the device that was current at its first use: one thread works with one device (the Trainer
+/// uses device 0).
 struct Scratch {
     DeviceBuffer<double> sums, moments, coef;
 };

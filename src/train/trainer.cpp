@@ -564,7 +564,9 @@ double Trainer::gpu_iteration(uint32_t view_index, const raster::RenderSettings&
 }
 
 void Trainer::sync_host(bool with_moments) const {
-    if (!m_gpu) return;
+    // With m_device_stale the host holds the newest state (a structure change, a checkpoint load
+    // or an edit through scene()): nothing on the GPU is newer.
+    if (!m_gpu || m_device_stale) return;
     if (m_host_stale) {
         m_gpu->download_params(m_scene.fields.density, m_scene.fields.sh);
         m_gpu->take_priority(m_state.priority);
@@ -576,6 +578,7 @@ void Trainer::sync_host(bool with_moments) const {
 void Trainer::sync_device() {
     if (!m_gpu || !m_device_stale) return;
     if (m_gpu_layout_changed) {
+        if (m_state.priority.size() != m_scene.num_voxels()) m_state.priority.assign(m_scene.num_voxels(), 0.0);
         m_gpu->set_scene(m_scene.grid, m_scene.fields.density, m_scene.fields.sh);
         m_gpu->set_moments(m_state.density, m_state.sh0, m_state.shs);
         m_gpu_layout_changed = false;

@@ -120,14 +120,24 @@ SceneViewer::SceneViewer(Scene scene, ViewerOptions options) : m(std::make_uniqu
     if (backend != "auto" && backend != "cpu" && backend != "cuda")
         throw Error(Status::invalid_argument, fmt::format("viewer backend '{}' is not auto, cpu or cuda", backend));
     std::string reason;
+    m->backend_name = fmt::format("CPU, {} threads", num_threads());
     if (backend == "cuda" || (backend == "auto" && raster::cuda_device_available(&reason))) {
-        m->gpu = std::make_unique<raster::CudaRasterizer>(0);  // throws Error(unsupported) with the reason
-        const std::vector<float> no_relevancy(m->scene.voxels.num_voxels(), 0.0f);
-        m->gpu->upload(m->scene.voxels.grid, m->params_with_feature(no_relevancy.data(), 1));
-        m->backend_name = "CUDA: " + raster::cuda_device_description(0);
-    } else {
-        m->backend_name = fmt::format("CPU, {} threads", num_threads());
+        try {
+            m->gpu = std::make_unique<raster::CudaRasterizer>(0);  // throws Error(unsupported) with the reason
+            const std::vector<float> no_relevancy(m->scene.voxels.num_voxels(), 0.0f);
+            m->gpu->upload(m->scene.voxels.grid, m->params_with_feature(no_relevancy.data(), 1));
+            m->backend_name = "CUDA: " + raster::cuda_device_description(0);
+        } catch (const Error& e) {
+            if (backend == "cuda") throw;
+            // "auto": a GPU that cannot hold the scene (memory, size) leaves the CPU.
+            m->gpu.reset();
+            m->backend_name += fmt::format(" (the GPU could not be used: {})", e.what());
+        }
     }
+    // The cache holds per-voxel arrays (relevancy, mask, instance: 9 bytes a voxel per answer):
+    // at most about 512 MiB of them.
+    const size_t per_answer = std::max<size_t>(1, m->scene.voxels.num_voxels() * 9);
+    m->options.query_cache = std::clamp<size_t>(std::min(m->options.query_cache, (size_t(512) << 20) / per_answer), 1, 1024);
 }
 
 SceneViewer::~SceneViewer() = default;
@@ -196,7 +206,7 @@ std::shared_ptr<const QueryAnswer> SceneViewer::query(const std::string& text) {
         answer->display_high = std::max(answer->display_low + 1e-3f, answer->result.instances.front().peak_relevancy);
     answer->milliseconds = milliseconds_since(start);
     m->cache.push_front(answer);
-    while (m->cache.size() > std::max<size_t>(1, m->options.query_cache)) m->cache.pop_back();
+    while (m->cache.size() > m->options.query_cache) m->cache.pop_back();
     return answer;
 }
 
@@ -269,7 +279,7 @@ Frame SceneViewer::render(const FrameRequest& request) {
             std::vector<float> visible;
             for (size_t p = 0; p < pixels; ++p) {
                 values.data[p] = opacity[p] > kMinShownOpacity ? r.depth[p] / opacity[p] : 0.0f;
-                if (opacity[p] > 0.5f) visible.push_back(values.data[p]);
+                if (opacity[p] > 0.5f && std::isfinite(values.data[p])) visible.push_back(values.data[p]);
             }
             const float lo = visible.empty() ? 0.0f : quantile(visible, 0.02);
             const float hi = visible.empty() ? 1.0f : std::max(lo + 1e-6f, quantile(visible, 0.98));

@@ -29,6 +29,10 @@ if (!existsSync(chromiumPath)) {
   console.log(`SKIP: no Chromium at ${chromiumPath} (apt-get install chromium, or scripts/setup.sh --e2e)`);
   process.exit(SKIP);
 }
+if (Number(process.versions.node.split(".")[0]) < 20) {
+  console.log(`SKIP: playwright-core needs Node.js 20 or newer, this is ${process.versions.node}`);
+  process.exit(SKIP);
+}
 let chromium;
 try {
   ({ chromium } = await import("playwright-core"));
@@ -48,11 +52,13 @@ function check(condition, what) {
 }
 
 /// Starts a langsvr command and resolves with the process and the URL it prints.
-function startServer(argv, pattern) {
+function startServer(argv, pattern, timeoutMs = 120000) {
   return new Promise((resolve, reject) => {
     const child = spawn(langsvr, argv, { stdio: ["ignore", "pipe", "pipe"] });
+    children.push(child);  // killed at the end whatever happens
     const lines = [];
     let resolved = false;
+    setTimeout(() => { if (!resolved) { resolved = true; reject(new Error(`langsvr ${argv[0]} printed no address within ${timeoutMs} ms:\n${lines.join("\n")}`)); } }, timeoutMs);
     const onLine = (line) => {
       lines.push(line);
       const m = line.match(pattern);
@@ -83,8 +89,8 @@ const frameBytes = (page) => page.evaluate(async () => {
   return `${bytes.length}:${hash}`;
 });
 
-const browser = await chromium.launch({ executablePath: chromiumPath, args: ["--no-sandbox", "--disable-gpu"] });
 const children = [];
+const browser = await chromium.launch({ executablePath: chromiumPath, args: ["--no-sandbox", "--disable-gpu"] });
 try {
   // 1. Training, watched live.
   const room = join(work, "room");
@@ -92,7 +98,6 @@ try {
     ["train", "--data", "synth", "--synth-views", "16", "--synth-width", "64", "--synth-height", "64", "--iterations", "600",
       "--log-every", "20", "--snapshot-every", "100", "--out", room, "--serve", "--port", "0"],
     /serving the training pictures at (http:\/\/\S+)/);
-  children.push(training.child);
   const page = await browser.newPage({ viewport: { width: 1100, height: 700 } });
   await page.goto(training.url);
   await waitFor(() => page.evaluate(() => !document.getElementById("training").hidden), "the training panel", 120000);
@@ -112,7 +117,6 @@ try {
   // 2. The viewer on the written scene.
   const scene = join(room, "scene.lsvr");
   const serving = await startServer(["serve", scene, "--port", "0"], /serving (http:\/\/\S+)/);
-  children.push(serving.child);
   const view = await browser.newPage({ viewport: { width: 1100, height: 700 } });
   await view.goto(serving.url);
   await waitFor(async () => (await frames(view)) >= 1, "the first frame", 60000);

@@ -12,6 +12,7 @@
 #include <memory>
 #include <mutex>
 #include <string>
+#include <utility>
 
 #include "cli_args.h"
 #include "commands.h"
@@ -174,8 +175,11 @@ public:
                      std::shared_ptr<cli::TrainingStatus> status)
         : m_out(out), m_camera(snapshot_camera), m_every(snapshot_every), m_status(std::move(status)) {
         fs::create_directories(out / "snapshots");
-        m_status->output_folder = out.string();
-        m_status->total = total;
+        {
+            std::lock_guard<std::mutex> lock(m_status->mutex);  // the server may be reading
+            m_status->output_folder = out.string();
+            m_status->total = total;
+        }
         // Views wider than this are snapshotted at a reduced size: a snapshot must stay cheap.
         constexpr int kMaxSnapshotWidth = 480;
         if (m_camera.width > kMaxSnapshotWidth)
@@ -271,25 +275,27 @@ int cmd_train(int argc, char** argv) {
         pictures.resume_from(trainer.state().iteration);
         fmt::print("resumed from {} at iteration {}\n", o.checkpoint_path, trainer.state().iteration);
     }
-    fmt::print("training {} iterations from {} voxels on {}\n", iterations, trainer.scene().num_voxels(), trainer.backend_description());
+    fmt::print("training {} iterations from {} voxels on {}\n", iterations, std::as_const(trainer).scene().num_voxels(), trainer.backend_description());
     const raster::RenderSettings s = trainer.render_settings();
-    if (trainer.state().iteration == 0) pictures.snapshot(0, trainer.scene(), s);
+    if (trainer.state().iteration == 0) pictures.snapshot(0, std::as_const(trainer).scene(), s);
     trainer.run([&](const TrainProgress& p) {
         fmt::print("iter {:6d}/{}  loss {:.5f}  psnr {:5.2f}  voxels {:8d}  elapsed {:6.1f}s  eta {:6.1f}s{}\n", p.iteration,
                    p.total, p.loss, p.psnr, p.voxels, p.elapsed_seconds, p.eta_seconds, p.event.empty() ? "" : "  " + p.event);
         std::fflush(stdout);
-        pictures.report(p, trainer.scene(), s);
+        pictures.report(p, std::as_const(trainer).scene(), s);
         return true;
     });
     for (size_t i = 0; i < data.test.size(); ++i)
-        write_png(test_png(i), to_image8(render_rgb(trainer.scene(), data.test[i].camera, s)));
-    if (!data.test.empty()) print_eval(evaluate_views(trainer.scene(), data.test, s), "held-out");
+        write_png(test_png(i), to_image8(render_rgb(std::as_const(trainer).scene(), data.test[i].camera, s)));
+    if (!data.test.empty()) print_eval(evaluate_views(std::as_const(trainer).scene(), data.test, s), "held-out");
     Scene scene = trainer.export_scene();
     write_scene_file(scene_path, scene);
     fmt::print("scene written to {} (checkpoint {}); training pictures: {}, {}\n", scene_path, o.checkpoint_path,
                (out / "training.svg").string(), (out / "snapshots").string());
     if (server) {
-        server->set_viewer(std::make_shared<viewer::SceneViewer>(std::move(scene), viewer::ViewerOptions{}), "scene.lsvr");
+        viewer::ViewerOptions vo;
+        vo.text.clip_model_path = o.clip_model_path;  // scenes trained on CLIP features answer queries with it
+        server->set_viewer(std::make_shared<viewer::SceneViewer>(std::move(scene), vo), "scene.lsvr");
         {
             std::lock_guard<std::mutex> lock(status->mutex);
             status->running = false;

@@ -8,6 +8,10 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <atomic>
+#include <chrono>
+#include <semaphore>
+#include <stdexcept>
 #include <thread>
 
 #include "cli_args.h"
@@ -22,6 +26,10 @@ namespace fs = std::filesystem;
 namespace {
 
 constexpr int kMaxFrameSide = 4096;
+/// A frame's pixels are capped too (3840 x 2160): the rasterizer's float buffers grow with them.
+constexpr double kMaxFramePixels = 3840.0 * 2160.0;
+/// Frames rendered at once; more requests wait (each CPU render already uses every thread).
+constexpr int kMaxConcurrentRenders = 2;
 constexpr int kJpegQuality = 88;
 
 void reply_error(httplib::Response& res, int http_status, const std::string& message) {
@@ -62,20 +70,33 @@ double number_param(const httplib::Request& req, const char* name, double fallba
 Camera camera_of(const httplib::Request& req) {
     const Vec3d eye = vec3_param(req, "eye"), target = vec3_param(req, "target"), up = vec3_param(req, "up");
     if (norm(target - eye) < 1e-12) throw Error(Status::invalid_argument, "eye and target are the same point");
+    if (norm(cross(target - eye, up)) <= 1e-9 * norm(target - eye) * norm(up))
+        throw Error(Status::invalid_argument, "parameter up is zero or parallel to the viewing direction (target - eye)");
     const double fov = number_param(req, "fov", 50, 1, 170);
     const int width = int(number_param(req, "width", 640, 8, kMaxFrameSide));
     const int height = int(number_param(req, "height", 360, 8, kMaxFrameSide));
+    if (double(width) * height > kMaxFramePixels)
+        throw Error(Status::invalid_argument, fmt::format("a {}x{} frame is larger than the {:.0f} pixels a frame may have", width, height,
+                                                          kMaxFramePixels));
     return Camera::look_at(eye, target, up, width, height, fov * 3.14159265358979323846 / 180.0);
 }
 
-/// Runs a handler, turning library errors into 400 (bad request) or 500 replies with the message.
+/// No scene is loaded yet (training runs): 503, try again later.
+struct NoScene : std::runtime_error {
+    NoScene() : std::runtime_error("no scene is loaded yet: training is still running") {}
+};
+
+/// Runs a handler, turning library errors into replies with the message: 400 for a bad request,
+/// 501 for what this scene or build cannot do, 503 before a scene is loaded, 500 otherwise.
 template <class Handler>
 auto guarded(Handler handler) {
     return [handler](const httplib::Request& req, httplib::Response& res) {
         try {
             handler(req, res);
+        } catch (const NoScene& e) {
+            reply_error(res, 503, e.what());
         } catch (const Error& e) {
-            reply_error(res, e.status() == Status::invalid_argument ? 400 : 500, e.what());
+            reply_error(res, e.status() == Status::invalid_argument ? 400 : e.status() == Status::unsupported ? 501 : 500, e.what());
         } catch (const std::exception& e) {
             reply_error(res, 500, e.what());
         }
@@ -97,6 +118,8 @@ struct ViewerServer::Impl {
     std::string host;
     int port = 0;
     std::thread thread;
+    std::atomic<bool> listen_returned{false};
+    std::counting_semaphore<kMaxConcurrentRenders> renders{kMaxConcurrentRenders};
 
     std::mutex mutex;  // guards viewer, name, training
     std::shared_ptr<viewer::SceneViewer> viewer;
@@ -109,7 +132,7 @@ struct ViewerServer::Impl {
     }
     std::shared_ptr<viewer::SceneViewer> require_viewer() {
         auto v = current_viewer();
-        if (!v) throw Error(Status::invalid_argument, "no scene is loaded yet");
+        if (!v) throw NoScene();
         return v;
     }
     std::shared_ptr<TrainingStatus> current_training() {
@@ -119,7 +142,24 @@ struct ViewerServer::Impl {
     void add_routes();
 };
 
+/// Requests must name this server in their Host header: a web page elsewhere that resolves its
+/// own name to 127.0.0.1 (DNS rebinding) cannot then read the scene through the victim's browser.
+bool host_allowed(const std::string& host_header, const std::string& bound_host, int port) {
+    // Bound to all addresses: the user chose to serve the network; any host name is theirs.
+    if (bound_host == "0.0.0.0" || bound_host == "::") return true;
+    std::string name = host_header;
+    const std::string suffix = fmt::format(":{}", port);
+    if (name.size() > suffix.size() && name.compare(name.size() - suffix.size(), suffix.size(), suffix) == 0)
+        name.resize(name.size() - suffix.size());
+    return name == bound_host || name == "127.0.0.1" || name == "localhost" || name == "[::1]";
+}
+
 void ViewerServer::Impl::add_routes() {
+    http.set_pre_routing_handler([this](const httplib::Request& req, httplib::Response& res) {
+        if (host_allowed(req.get_header_value("Host"), host, port)) return httplib::Server::HandlerResponse::Unhandled;
+        reply_error(res, 403, "the Host header does not name this server (" + req.get_header_value("Host").substr(0, 80) + ")");
+        return httplib::Server::HandlerResponse::Handled;
+    });
     http.Get("/", [](const httplib::Request&, httplib::Response& res) { res.set_content(kViewerPage, "text/html; charset=utf-8"); });
     http.Get("/api/info", guarded([this](const httplib::Request&, httplib::Response& res) {
         auto v = current_viewer();
@@ -142,6 +182,11 @@ void ViewerServer::Impl::add_routes() {
         f.draw_box = param(req, "box", "1") != "0";
         const std::string format = param(req, "format", "jpg");
         if (format != "jpg" && format != "png") throw Error(Status::invalid_argument, "format must be jpg or png");
+        renders.acquire();
+        struct Release {
+            std::counting_semaphore<kMaxConcurrentRenders>& s;
+            ~Release() { s.release(); }
+        } release{renders};
         const viewer::Frame frame = v->render(f);
         const std::vector<uint8_t> bytes = format == "png" ? encode_png(frame.image, "frame") : encode_jpeg(frame.image, kJpegQuality, "frame");
         res.set_header("Cache-Control", "no-store");
@@ -167,8 +212,12 @@ void ViewerServer::Impl::add_routes() {
         }
         nlohmann::json records = nlohmann::json::array();
         std::lock_guard<std::mutex> lock(t->mutex);
+        // JSON has no infinity or NaN (nlohmann writes null): a perfect fit's PSNR is sent as 100 dB,
+        // the training log's cap.
+        auto finite = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); };
         for (const TrainingRecord& r : t->records)
-            records.push_back({{"iteration", r.iteration}, {"loss", r.loss}, {"psnr", r.psnr}, {"voxels", r.voxels}, {"elapsed_seconds", r.elapsed_seconds}});
+            records.push_back({{"iteration", r.iteration}, {"loss", finite(r.loss)}, {"psnr", finite(std::min(r.psnr, 100.0))},
+                               {"voxels", r.voxels}, {"elapsed_seconds", r.elapsed_seconds}});
         reply_json(res, {{"training", true}, {"running", t->running}, {"total", t->total}, {"records", records},
                          {"snapshot", t->latest_snapshot}, {"message", t->message}, {"scene_ready", current_viewer() != nullptr}});
     }));
@@ -237,7 +286,14 @@ void ViewerServer::set_training(std::shared_ptr<TrainingStatus> training) {
 
 void ViewerServer::start() {
     if (m->thread.joinable()) return;
-    m->thread = std::thread([this] { m->http.listen_after_bind(); });
+    m->thread = std::thread([this] {
+        m->http.listen_after_bind();
+        m->listen_returned = true;
+    });
+    // httplib's stop() does nothing before the server runs: wait for it, so that a stop() right
+    // after start() (an error while loading data) cannot leave join() waiting forever.
+    for (int i = 0; i < 10000 && !m->http.is_running() && !m->listen_returned; ++i)
+        std::this_thread::sleep_for(std::chrono::milliseconds(1));
 }
 
 void ViewerServer::stop() {

@@ -199,18 +199,23 @@ public:
     Trainer& operator=(const Trainer&) = delete;
 
     /// The scene being trained. With the CUDA backend the GPU holds the newest parameters: both
-    /// accessors download them first (a copy of density and SH), and changes made through the
-    /// non-const one are uploaded before the next iteration.
+    /// accessors download them first (a copy of density and SH). The non-const one also takes the
+    /// Adam moments, and uploads the whole scene (any change to it, the grid included) before the
+    /// next iteration: read through the const one (std::as_const) where nothing changes.
     const VoxelScene& scene() const {
         sync_host(false);
         return m_scene;
     }
     VoxelScene& scene() {
-        sync_host(false);
-        m_device_stale = true;
+        sync_host(true);
+        m_device_stale = m_gpu_layout_changed = m_gpu != nullptr;
         return m_scene;
     }
-    const TrainState& state() const { return m_state; }
+    /// Optimizer state and schedule position (with the CUDA backend downloaded first).
+    const TrainState& state() const {
+        sync_host(true);
+        return m_state;
+    }
     /// "CPU, N threads" or "CUDA: <device>".
     std::string backend_description() const;
     const TrainOptions& options() const { return m_options; }

@@ -46,7 +46,7 @@ struct ViewerOptions {
     std::string backend = "auto";
     TextEncoderSettings text;        ///< how query text is embedded (CLIP model path, ...)
     query::SceneQueryOptions query;  ///< thresholds of the 3D answer (its camera is ignored)
-    size_t query_cache = 16;         ///< answers kept, most recent first
+    size_t query_cache = 16;         ///< answers kept, most recent first (fewer for scenes above ~3.7M voxels: 512 MiB at most)
 };
 
 struct FrameRequest {
@@ -75,7 +75,8 @@ struct QueryAnswer {
 class SceneViewer {
 public:
     /// Throws Error(unsupported) for backend "cuda" without a usable GPU, Error(invalid_argument)
-    /// for an unknown backend.
+    /// for an unknown backend. "auto" falls back to the CPU when the GPU cannot take the scene
+    /// (backend_name() then says why).
     SceneViewer(Scene scene, ViewerOptions options);
     ~SceneViewer();
     SceneViewer(const SceneViewer&) = delete;

@@ -16,7 +16,9 @@
 #include <regex>
 #include <string>
 
+#if defined(LANGSVR_TEST_HAS_HTTPLIB)
 #include <httplib.h>
+#endif
 #include <nlohmann/json.hpp>
 #include <signal.h>
 
@@ -382,6 +384,7 @@ TEST_CASE("langsvr doctor reports the build, CPU, memory and GPU") {
     CHECK(run_cli("doctor --bogus").code == 2);
 }
 
+#if defined(LANGSVR_TEST_HAS_HTTPLIB)
 TEST_CASE("langsvr serve answers the viewer's requests over HTTP and refuses bad ones") {
     REQUIRE_CLI();
     const TrainedScene& t = trained();
@@ -401,6 +404,10 @@ TEST_CASE("langsvr serve answers the viewer's requests over HTTP and refuses bad
         if (std::regex_search(printed, m, std::regex(R"(serving http://127\.0\.0\.1:([0-9]+)/)"))) port = std::stoi(m[1].str());
     }
     const int pid = std::stoi(read_file_text(pid_file));
+    struct KillAtExit {  // whatever fails below, the server does not outlive the test
+        int pid;
+        ~KillAtExit() { kill(pid, SIGTERM); }
+    } killer{pid};
     INFO("server output:\n" << printed);
     REQUIRE(port > 0);
     httplib::Client http("127.0.0.1", port);
@@ -448,6 +455,8 @@ TEST_CASE("langsvr serve answers the viewer's requests over HTTP and refuses bad
         {"/api/frame?channel=relevancy&" + camera, "needs a query text"},
         {"/api/frame?width=100000&" + camera.substr(0, camera.find("&width")), "parameter width"},
         {"/api/frame?format=gif&" + camera, "jpg or png"},
+        {"/api/frame?eye=0,-3,0&target=0,0,0&up=0,1,0", "parallel to the viewing direction"},
+        {"/api/frame?width=4096&height=4096&" + camera.substr(0, camera.find("&width")), "larger than the"},
         {"/api/query?text=", "empty"},
         {"/api/export?format=obj&text=ball", "not ply or glb"},
     };
@@ -466,7 +475,10 @@ TEST_CASE("langsvr serve answers the viewer's requests over HTTP and refuses bad
     const CliResult busy = run_cli(fmt::format("serve '{}' --port {}", scene, port));
     CHECK(busy.code == 1);
     CHECK(busy.err.find(fmt::format("cannot listen on 127.0.0.1:{}", port)) != std::string::npos);
-    kill(pid, SIGTERM);
+    // A request naming another host (DNS rebinding) is refused.
+    const auto foreign = http.Get("/api/info", {{"Host", "evil.example:80"}});
+    REQUIRE(foreign);
+    CHECK(foreign->status == 403);
 
     // A missing scene and a wrong invocation are reported, not crashed on.
     const CliResult none = run_cli("serve /nonexistent.lsvr --port 0");
@@ -475,3 +487,4 @@ TEST_CASE("langsvr serve answers the viewer's requests over HTTP and refuses bad
     const CliResult two = run_cli("serve a.lsvr b.lsvr");
     CHECK(two.code == 2);
 }
+#endif  // LANGSVR_TEST_HAS_HTTPLIB

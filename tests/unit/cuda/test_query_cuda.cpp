@@ -13,6 +13,7 @@
 #include "langsvr/language/autoencoder.h"
 #include "langsvr/query/scene_query.h"
 #include "langsvr/query/scene_query_cuda.h"
+#include "query/scene_query_internal.h"
 
 using namespace langsvr;
 using namespace langsvr::test::cuda;
@@ -104,13 +105,27 @@ TEST_CASE("CUDA query: voxel relevancy, mask and instances equal query_scene's o
             INFO(c.codec << " levels " << c.levels << " relative " << c.relative << " trial " << trial << ", "
                  << scene.voxels.num_voxels() << " voxels");
             REQUIRE(gpu.voxel_relevancy.size() == cpu.voxel_relevancy.size());
+            // Voxels that may legitimately differ: relevancy within the tolerance of the absolute
+            // threshold, or logit within its image (~tolerance / (r (1 - r))) of the relative floor,
+            // which itself moves with the extreme relevancies.
+            const std::vector<float> opacity = query::voxel_opacity(scene.voxels);
+            double lo = 1e300, hi = -1e300;
+            for (size_t v = 0; v < opacity.size(); ++v)
+                if (opacity[v] >= o.min_opacity) {
+                    lo = std::min(lo, query::relevancy_logit(cpu.voxel_relevancy[v]));
+                    hi = std::max(hi, query::relevancy_logit(cpu.voxel_relevancy[v]));
+                }
+            const double floor = lo + o.relative_threshold * (hi - lo);
             double worst = 0;
             size_t near_threshold = 0, differing = 0, masked = 0;
             for (size_t v = 0; v < cpu.voxel_relevancy.size(); ++v) {
-                worst = std::max(worst, double(std::abs(gpu.voxel_relevancy[v] - cpu.voxel_relevancy[v])));
+                const float r = cpu.voxel_relevancy[v];
+                worst = std::max(worst, double(std::abs(gpu.voxel_relevancy[v] - r)));
                 differing += gpu.voxel_mask[v] != cpu.voxel_mask[v];
                 masked += cpu.voxel_mask[v];
-                near_threshold += std::abs(cpu.voxel_relevancy[v] - o.voxel_threshold) < c.tolerance;
+                const double logit_tol = 3 * c.tolerance / std::max(1e-6, double(r) * (1 - r));
+                near_threshold += std::abs(r - o.voxel_threshold) < c.tolerance ||
+                                  (o.relative_threshold > 0 && std::abs(query::relevancy_logit(r) - floor) < logit_tol);
             }
             MESSAGE(c.codec << " x" << c.levels << ": max |relevancy difference| " << worst << ", " << masked << " masked, "
                     << differing << " differ, " << cpu.instances.size() << " instances");

@@ -47,7 +47,11 @@ TEST_CASE("CUDA trainer: the same run as the CPU trainer, within fp32 noise") {
     o.backend = "cuda";
     const Run gpu = train(o);
     REQUIRE(gpu.loss.size() == cpu.loss.size());
-    CHECK(gpu.voxels == cpu.voxels);
+    // Prune and subdivide decisions near their thresholds may differ by a voxel or two.
+    for (size_t i = 0; i < cpu.voxels.size(); ++i) {
+        INFO("iteration " << i + 1);
+        CHECK(std::abs(double(gpu.voxels[i]) - double(cpu.voxels[i])) <= 0.01 * double(cpu.voxels[i]));
+    }
     double worst = 0;
     for (size_t i = 0; i < cpu.loss.size(); ++i) worst = std::max(worst, std::abs(gpu.loss[i] - cpu.loss[i]) / cpu.loss[i]);
     MESSAGE("CUDA trainer vs CPU: worst relative loss difference " << worst << ", held-out PSNR " << gpu.psnr << " vs " << cpu.psnr);
@@ -64,14 +68,21 @@ TEST_CASE("CUDA trainer: checkpoints save the GPU's state and resume it") {
     o.backend = "cuda";
     o.checkpoint_path = dir.file("run.ckpt");
     Trainer first(test::tiny_dataset(), o);
-    for (int i = 0; i < 23; ++i) first.step();
+    // Iteration 25 is a structure change (one every 5): the checkpoint must hold the restarted
+    // moments of the new grid, not the GPU's old ones.
+    for (int i = 0; i < 25; ++i) first.step();
     first.save_checkpoint(o.checkpoint_path);
+    CHECK(first.state().density.step == 0);
     // The checkpoint holds the GPU's parameters: its scene renders like the live one.
     const VoxelScene saved = read_checkpoint_scene(o.checkpoint_path);
     CHECK(saved.fields.sh == first.scene().fields.sh);
     Trainer resumed(test::tiny_dataset(), o);
     resumed.load_checkpoint(o.checkpoint_path);
-    CHECK(resumed.state().iteration == 23);
+    CHECK(resumed.state().iteration == 25);
+    // Loading then saving again keeps what was loaded.
+    const std::string again = dir.file("again.ckpt");
+    resumed.save_checkpoint(again);
+    CHECK(read_checkpoint_scene(again).fields.sh == saved.fields.sh);
     TrainProgress a, b;
     while (first.step(&a)) {
         REQUIRE(resumed.step(&b));

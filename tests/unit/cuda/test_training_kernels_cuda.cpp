@@ -98,14 +98,18 @@ TEST_CASE("CUDA training kernels: SSIM loss and gradient equal the CPU's") {
         CHECK(gpu == doctest::Approx(cpu).epsilon(1e-12));
         CHECK(cuda::ssim_loss(dp.ptr, dt.ptr, w, h, c, nullptr, 1.0, nullptr) == doctest::Approx(cpu).epsilon(1e-12));
         const std::vector<float> gpu_grad = dg.host();
-        double worst = 0, largest = 0;
+        // The gradient is added to float seeds: allow the double sums' order plus a float
+        // rounding step of the result.
+        double worst = 0, largest = 0, excess = 0;
+        for (size_t i = 0; i < n; ++i) largest = std::max(largest, double(std::abs(cpu_grad[i] - seed_grad[i])));
         for (size_t i = 0; i < n; ++i) {
-            worst = std::max(worst, double(std::abs(gpu_grad[i] - cpu_grad[i])));
-            largest = std::max(largest, double(std::abs(cpu_grad[i] - seed_grad[i])));
+            const double d = std::abs(double(gpu_grad[i]) - double(cpu_grad[i]));
+            worst = std::max(worst, d);
+            excess = std::max(excess, d - (1e-9 * largest + 2.4e-7 * std::abs(double(cpu_grad[i]))));
         }
         MESSAGE("SSIM " << w << "x" << h << "x" << c << ": loss " << gpu << ", gradient max |GPU - CPU| " << worst << " of " << largest);
         CHECK(largest > 0);
-        CHECK(worst <= 1e-9 * largest + 1e-12);
+        CHECK(excess <= 0);
     }
     const DeviceCopy small(std::vector<float>(10 * 10, 0.5f));
     LANGSVR_CHECK_ERROR_CONTAINS(cuda::ssim_loss(small.ptr, small.ptr, 10, 10, 1, nullptr, 1.0, nullptr), "smaller than the 11x11");

@@ -170,15 +170,18 @@ TEST_CASE("viewer: info, default camera, exports and concurrent renders") {
     CHECK(answer["instances"].size() == v.query("ball")->result.instances.size());
     CHECK(answer["matched_voxels"].get<size_t>() > 0);
 
-    // Renders from several threads at once give the single-threaded frames.
+    // Renders from several threads at once, of two queries that nobody asked before (a cold
+    // cache), give the frames one thread gets.
     const Camera cam = ball_camera(64, 48);
-    const Image8 expected = v.render({cam, viewer::Channel::relevancy, "ball", true}).image;
-    std::vector<Image8> got(4);
+    viewer::SceneViewer fresh(scene, cpu_options());
+    std::vector<Image8> got(6);
     std::vector<std::thread> threads;
     for (size_t t = 0; t < got.size(); ++t)
-        threads.emplace_back([&, t] { got[t] = v.render({cam, viewer::Channel::relevancy, t % 2 ? "ball" : "ball", true}).image; });
+        threads.emplace_back([&, t] { got[t] = fresh.render({cam, viewer::Channel::relevancy, t % 2 ? "ball" : "mug", true}).image; });
     for (auto& t : threads) t.join();
-    for (const Image8& g : got) CHECK(differing_pixels(g, expected) == 0);
+    const Image8 ball = v.render({cam, viewer::Channel::relevancy, "ball", true}).image;
+    const Image8 mug = v.render({cam, viewer::Channel::relevancy, "mug", true}).image;
+    for (size_t t = 0; t < got.size(); ++t) CHECK(differing_pixels(got[t], t % 2 ? ball : mug) == 0);
 }
 
 TEST_CASE("viewer: bad requests and scenes are refused with a message") {
@@ -242,9 +245,10 @@ TEST_CASE("viewer: the GPU backend's frames equal the CPU backend's (where a GPU
     for (viewer::Channel c : {viewer::Channel::rgb, viewer::Channel::depth, viewer::Channel::normal, viewer::Channel::confidence,
                               viewer::Channel::relevancy}) {
         INFO(viewer::channel_name(c));
-        // Twice for relevancy: the second frame reuses the relevancy already on the GPU.
-        for (int repeat = 0; repeat < (c == viewer::Channel::relevancy ? 2 : 1); ++repeat) {
-            const std::string text = c == viewer::Channel::relevancy ? (repeat ? "mug" : "ball") : "";
+        // Three times for relevancy (ball, mug, ball): each change of query replaces the relevancy
+        // on the GPU, and switching back must not show the previous query's.
+        for (int repeat = 0; repeat < (c == viewer::Channel::relevancy ? 3 : 1); ++repeat) {
+            const std::string text = c == viewer::Channel::relevancy ? (repeat == 1 ? "mug" : "ball") : "";
             const Image8 a = cpu.render({cam, c, text, true}).image, b = gpu.render({cam, c, text, true}).image;
             int worst = 0;
             for (size_t i = 0; i < a.data.size(); ++i) worst = std::max(worst, std::abs(int(a.data[i]) - int(b.data[i])));
