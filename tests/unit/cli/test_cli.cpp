@@ -460,7 +460,9 @@ TEST_CASE("langsvr serve answers the viewer's requests over HTTP and refuses bad
         {"/api/query?text=", "empty"},
         {"/api/export?format=obj&text=ball", "not ply or glb"},
     };
-    for (const auto& [path, fragment] : bad) {
+    for (const auto& request : bad) {
+        const std::string& path = request.first;  // named, not bound: clang 14 cannot capture bindings in INFO
+        const std::string& fragment = request.second;
         const auto r = http.Get(path);
         REQUIRE(r);
         INFO(path << " -> " << r->body);

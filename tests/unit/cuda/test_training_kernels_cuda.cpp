@@ -54,7 +54,8 @@ TEST_CASE("CUDA training kernels: MSE and L1 equal the CPU's, with and without a
     if (!gpu_or_skip()) return;
 #if defined(LANGSVR_HAS_CUDA)
     std::mt19937_64 rng(501);
-    for (const auto [w, h, c] : {std::array<int, 3>{37, 23, 3}, std::array<int, 3>{64, 64, 1}, std::array<int, 3>{5, 300, 4}}) {
+    for (const std::array<int, 3> shape : {std::array<int, 3>{37, 23, 3}, std::array<int, 3>{64, 64, 1}, std::array<int, 3>{5, 300, 4}}) {
+        const int w = shape[0], h = shape[1], c = shape[2];  // not bindings: clang 14 cannot capture them in INFO
         for (bool masked : {false, true}) {
             const size_t n = size_t(w) * h * c;
             const std::vector<float> pred = uniform(rng, n, 0, 1), target = uniform(rng, n, 0, 1), seed_grad = uniform(rng, n, -1, 1);
@@ -84,7 +85,8 @@ TEST_CASE("CUDA training kernels: SSIM loss and gradient equal the CPU's") {
     if (!gpu_or_skip()) return;
 #if defined(LANGSVR_HAS_CUDA)
     std::mt19937_64 rng(502);
-    for (const auto [w, h, c] : {std::array<int, 3>{11, 11, 1}, std::array<int, 3>{40, 27, 3}, std::array<int, 3>{128, 96, 3}}) {
+    for (const std::array<int, 3> shape : {std::array<int, 3>{11, 11, 1}, std::array<int, 3>{40, 27, 3}, std::array<int, 3>{128, 96, 3}}) {
+        const int w = shape[0], h = shape[1], c = shape[2];
         INFO(w << "x" << h << "x" << c);
         const size_t n = size_t(w) * h * c;
         std::vector<float> target = uniform(rng, n, 0, 1), pred = target;
