@@ -186,6 +186,9 @@ public:
             m_camera = m_camera.resized(kMaxSnapshotWidth, std::max(1, int(std::lround(double(m_camera.height) * kMaxSnapshotWidth / m_camera.width))));
         remove_stale_temp_files(log_path());
         remove_stale_temp_files(plot_path());
+        // A run killed while writing a snapshot left its temporary file; this run owns the folder.
+        for (const auto& e : fs::directory_iterator(out / "snapshots"))
+            if (e.path().filename().string().find(".png.tmp-") != std::string::npos) fs::remove(e.path());
     }
     /// A resumed run keeps the history up to the iteration it resumes from.
     void resume_from(int iteration) {
@@ -276,15 +279,16 @@ int cmd_train(int argc, char** argv) {
         fmt::print("resumed from {} at iteration {}\n", o.checkpoint_path, trainer.state().iteration);
     }
     fmt::print("training {} iterations from {} voxels on {}\n", iterations, std::as_const(trainer).scene().num_voxels(), trainer.backend_description());
-    const raster::RenderSettings s = trainer.render_settings();
-    if (trainer.state().iteration == 0) pictures.snapshot(0, std::as_const(trainer).scene(), s);
+    // Render settings follow the training (the SH degree grows): taken afresh at every use.
+    if (trainer.state().iteration == 0) pictures.snapshot(0, std::as_const(trainer).scene(), trainer.render_settings());
     trainer.run([&](const TrainProgress& p) {
         fmt::print("iter {:6d}/{}  loss {:.5f}  psnr {:5.2f}  voxels {:8d}  elapsed {:6.1f}s  eta {:6.1f}s{}\n", p.iteration,
                    p.total, p.loss, p.psnr, p.voxels, p.elapsed_seconds, p.eta_seconds, p.event.empty() ? "" : "  " + p.event);
         std::fflush(stdout);
-        pictures.report(p, std::as_const(trainer).scene(), s);
+        pictures.report(p, std::as_const(trainer).scene(), trainer.render_settings());
         return true;
     });
+    const raster::RenderSettings s = trainer.render_settings();
     for (size_t i = 0; i < data.test.size(); ++i)
         write_png(test_png(i), to_image8(render_rgb(std::as_const(trainer).scene(), data.test[i].camera, s)));
     if (!data.test.empty()) print_eval(evaluate_views(std::as_const(trainer).scene(), data.test, s), "held-out");

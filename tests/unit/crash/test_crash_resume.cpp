@@ -31,6 +31,7 @@
 #include "langsvr/io/lsvr_file.h"
 #include "langsvr/train/data_source.h"
 #include "langsvr/train/trainer.h"
+#include "langsvr/train/training_report.h"
 #include "langsvr/util/files.h"
 #include "test_support.h"
 
@@ -127,20 +128,40 @@ struct Progress {
 /// temporary file of a killed writer, named after a final file.
 /// `just_killed`: the run killed last (its temporary files count in progress), or -1.
 void check_folder(const fs::path& dir, Trainer& loader, const std::set<pid_t>& killed, pid_t just_killed, Progress& progress) {
-    const std::set<std::string> finals = {"scene.ckpt", "scene.lsvr", "test_000.png"};
+    const std::set<std::string> finals = {"scene.ckpt", "scene.lsvr", "test_000.png", "training.svg", "training_log.csv"};
     const std::regex temp_pattern(R"((.+)\.tmp-([0-9]+)-[0-9a-f]{8})");
+    const std::regex snapshot_pattern(R"(iter_[0-9]{6}\.png)");
     bool left_temp = false;
+    // A file that is not an output must be a temporary file of an output, by a killed writer.
+    auto check_temporary = [&](const std::string& name, auto&& is_output) {
+        std::smatch m;
+        REQUIRE_MESSAGE(std::regex_match(name, m, temp_pattern), "a file that is neither an output nor a temporary file");
+        CHECK_MESSAGE(is_output(m[1].str()), "a temporary file of something that is not an output");
+        const pid_t writer = pid_t(std::stoll(m[2].str()));
+        CHECK_MESSAGE(killed.count(writer) == 1, "a temporary file of a writer that was not killed");
+        left_temp |= writer == just_killed;
+    };
     for (const auto& e : fs::directory_iterator(dir)) {
         const std::string name = e.path().filename().string();
         CAPTURE(name);
         if (finals.count(name)) continue;
-        std::smatch m;
-        REQUIRE_MESSAGE(std::regex_match(name, m, temp_pattern), "a file that is neither an output nor a temporary file");
-        CHECK_MESSAGE(finals.count(m[1].str()) == 1, "a temporary file of something that is not an output");
-        const pid_t writer = pid_t(std::stoll(m[2].str()));
-        CHECK_MESSAGE(killed.count(writer) == 1, "a temporary file of a writer that was not killed");
-        left_temp |= writer == just_killed;
+        if (name == "snapshots" && e.is_directory()) {
+            // The training pictures' snapshots: whole PNGs, or a killed writer's temporary file.
+            for (const auto& f : fs::directory_iterator(e.path())) {
+                const std::string snap = f.path().filename().string();
+                CAPTURE(snap);
+                if (std::regex_match(snap, snapshot_pattern)) {
+                    CHECK_NOTHROW(read_image8(f.path().string()));
+                    continue;
+                }
+                check_temporary(snap, [&](const std::string& base) { return std::regex_match(base, snapshot_pattern); });
+            }
+            continue;
+        }
+        check_temporary(name, [&](const std::string& base) { return finals.count(base) == 1; });
     }
+    if (fs::exists(dir / "training_log.csv")) CHECK_NOTHROW(read_training_log((dir / "training_log.csv").string()));
+    if (fs::exists(dir / "training.svg")) CHECK(read_file_text((dir / "training.svg").string()).find("</svg>") != std::string::npos);
     progress.temp_files_seen += left_temp;
 
     const fs::path ckpt = dir / "scene.ckpt";
@@ -277,7 +298,16 @@ TEST_CASE("langsvr train killed with SIGKILL at random moments resumes to the un
     std::string listing;
     for (const std::string& name : names) listing.append(" ").append(name);
     INFO("files:" << listing);
-    CHECK(names == std::set<std::string>{"scene.ckpt", "scene.lsvr", "test_000.png"});
+    CHECK(names == std::set<std::string>{"scene.ckpt", "scene.lsvr", "snapshots", "test_000.png", "training.svg", "training_log.csv"});
+    for (const auto& e : fs::directory_iterator(out / "snapshots")) {
+        INFO("snapshot " << e.path().filename().string());
+        CHECK(e.path().filename().string().find(".tmp-") == std::string::npos);
+    }
+    // The resumed runs kept the training history: one row per progress report up to the end.
+    const std::vector<TrainingRecord> history = read_training_log((out / "training_log.csv").string());
+    REQUIRE_FALSE(history.empty());
+    CHECK(history.back().iteration == kIterations);
+    for (size_t i = 1; i < history.size(); ++i) CHECK(history[i].iteration > history[i - 1].iteration);
     check_folder(out, loader, killed, -1, progress);
     CHECK(loader.state().iteration == kIterations);
 
