@@ -8,6 +8,7 @@
 
 #include "langsvr/common.h"
 #include "langsvr/image.h"
+#include "langsvr/util/parallel.h"
 
 namespace langsvr {
 
@@ -42,11 +43,12 @@ Image8 colorize(const ImageF& values, float lo, float hi) {
     if (values.channels != 1) throw Error(Status::invalid_argument, fmt::format("colorize: expected 1 channel, got {}", values.channels));
     Image8 out(values.width, values.height, 3);
     const float span = hi > lo ? hi - lo : 1.0f;
-    for (size_t p = 0; p < values.data.size(); ++p) {
+    // Pixels are independent: in blocks over the threads (a 1280x720 frame of the viewer).
+    parallel_for(values.data.size(), [&](size_t p, int) {
         const float v = values.data[p];
         const auto c = color_at(std::isfinite(v) ? (v - lo) / span : 0.0f);
         for (int ch = 0; ch < 3; ++ch) out.data[p * 3 + ch] = to_byte(c[ch]);
-    }
+    }, 16384);
     return out;
 }
 
@@ -55,12 +57,13 @@ Image8 overlay_heat(const Image8& base, const ImageF& heat, float max_opacity) {
         throw Error(Status::invalid_argument, fmt::format("overlay_heat: RGB {}x{}x{} and map {}x{}x{} do not match", base.width, base.height,
                                                           base.channels, heat.width, heat.height, heat.channels));
     Image8 out = base;
-    for (size_t p = 0; p < heat.data.size(); ++p) {
+    parallel_for(heat.data.size(), [&](size_t p, int) {
         const float h = std::isfinite(heat.data[p]) ? std::clamp(heat.data[p], 0.0f, 1.0f) : 0.0f;
+        if (h == 0.0f) return;  // no heat: the photo as it is
         const auto c = color_at(h);
         const float a = max_opacity * h;
         for (int ch = 0; ch < 3; ++ch) out.data[p * 3 + ch] = to_byte((1 - a) * (base.data[p * 3 + ch] / 255.0f) + a * c[ch]);
-    }
+    }, 16384);
     return out;
 }
 

@@ -23,6 +23,7 @@
 
 #include "langsvr/common.h"
 #include "langsvr/util/files.h"
+#include "langsvr/util/parallel.h"
 
 namespace langsvr {
 
@@ -546,12 +547,12 @@ void write_exr(const std::string& path, const ImageF& image) {
 Image8 to_image8(const ImageF& image) {
     Image8 out(image.width, image.height, image.channels);
     const size_t n = std::min(out.data.size(), image.data.size());
-    for (size_t i = 0; i < n; ++i) {
+    parallel_for(n, [&](size_t i, int) {
         const float v = image.data[i];
         // NaN maps to 0; the comparison form keeps it out of the rounding.
         const float c = v > 0.0f ? (v < 1.0f ? v : 1.0f) : 0.0f;
         out.data[i] = uint8_t(std::lround(c * 255.0f));
-    }
+    }, 65536);
     return out;
 }
 

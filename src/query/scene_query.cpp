@@ -254,23 +254,31 @@ void add_instances(const Grid& grid, const std::vector<uint32_t>& masked, SceneQ
         const auto it = std::lower_bound(masked.begin(), masked.end(), uint32_t(voxel));
         return it != masked.end() && int64_t(*it) == voxel ? int64_t(it - masked.begin()) : -1;
     };
-    for (size_t i = 0; i < m; ++i) {
+    // The probes (26 point locations per masked voxel) run over the threads; each voxel records
+    // the masked neighbours it found, and the unions then follow on one thread in voxel order.
+    constexpr int kProbes = 26;
+    std::vector<int64_t> neighbour(m * kProbes, -1);
+    parallel_for(m, [&](size_t i, int) {
         const uint32_t v = masked[i];
         const double size = grid.voxel_size(v);
         const Vec3d c = grid.voxel_center(v);
         const double reach = 0.5 * size + 1e-6 * grid.extent;
+        int k = 0;
         for (int dx = -1; dx <= 1; ++dx)
             for (int dy = -1; dy <= 1; ++dy)
                 for (int dz = -1; dz <= 1; ++dz) {
                     if (!dx && !dy && !dz) continue;
                     const int64_t u = grid.locate(c + Vec3d{double(dx), double(dy), double(dz)} * reach);
-                    if (u < 0) continue;
-                    const int64_t j = position_of(u);
-                    if (j < 0) continue;
-                    const uint32_t a = find(uint32_t(i)), b = find(uint32_t(j));
-                    if (a != b) parent[std::max(a, b)] = std::min(a, b);
+                    neighbour[i * kProbes + size_t(k++)] = u < 0 ? -1 : position_of(u);
                 }
-    }
+    }, 64);
+    for (size_t i = 0; i < m; ++i)
+        for (int k = 0; k < kProbes; ++k) {
+            const int64_t j = neighbour[i * kProbes + size_t(k)];
+            if (j < 0) continue;
+            const uint32_t a = find(uint32_t(i)), b = find(uint32_t(j));
+            if (a != b) parent[std::max(a, b)] = std::min(a, b);
+        }
     // Labels in order of each group's first voxel.
     std::vector<int> label(m), root_label(m, -1);
     int count = 0;

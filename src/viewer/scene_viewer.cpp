@@ -45,13 +45,13 @@ float quantile(std::vector<float> values, double q) {
 Image8 over_background(const Image8& color, const std::vector<float>& opacity) {
     Image8 out = color;
     const float bg = 255.0f * kBackgroundGray;
-    for (size_t p = 0; p < opacity.size(); ++p) {
+    parallel_for(opacity.size(), [&](size_t p, int) {
         const float a = opacity[p] < kMinShownOpacity ? 0.0f : std::min(1.0f, opacity[p]);
         for (int c = 0; c < 3; ++c) {
             uint8_t& v = out.data[p * 3 + size_t(c)];
             v = uint8_t(std::lround(a * float(v) + (1.0f - a) * bg));
         }
-    }
+    }, 16384);
     return out;
 }
 
@@ -251,8 +251,10 @@ Frame SceneViewer::render(const FrameRequest& request) {
     frame.render_ms = milliseconds_since(render_start);
 
     const size_t pixels = size_t(cam.width) * size_t(cam.height);
+    // Per-pixel work runs over the threads in blocks (kPixelBlock): a 1280x720 frame is 0.9 M pixels.
+    constexpr size_t kPixelBlock = 16384;
     std::vector<float> opacity(pixels);
-    for (size_t p = 0; p < pixels; ++p) opacity[p] = 1.0f - r.transmittance[p];
+    parallel_for(pixels, [&](size_t p, int) { opacity[p] = 1.0f - r.transmittance[p]; }, kPixelBlock);
     ImageF values(cam.width, cam.height, 1);
     switch (request.channel) {
         case Channel::rgb: {
@@ -266,10 +268,10 @@ Frame SceneViewer::render(const FrameRequest& request) {
             rgb.data = std::move(r.rgb);
             // The composited relevancy over the opacity is the mean relevancy of what the ray hit.
             const float lo = answer->display_low, hi = answer->display_high;
-            for (size_t p = 0; p < pixels; ++p) {
+            parallel_for(pixels, [&](size_t p, int) {
                 const float mean = opacity[p] > kMinShownOpacity ? r.feature[p] / opacity[p] : lo;
                 values.data[p] = std::clamp((mean - lo) / (hi - lo), 0.0f, 1.0f);
-            }
+            }, kPixelBlock);
             frame.image = overlay_heat(to_image8(rgb), values);
             break;
         }
@@ -288,17 +290,17 @@ Frame SceneViewer::render(const FrameRequest& request) {
         }
         case Channel::normal: {
             Image8 img(cam.width, cam.height, 3);
-            for (size_t p = 0; p < pixels; ++p) {
+            parallel_for(pixels, [&](size_t p, int) {
                 const float a = std::max(opacity[p], 1e-6f);
                 for (int c = 0; c < 3; ++c)
                     img.data[p * 3 + size_t(c)] = uint8_t(std::lround(255.0f * std::clamp(0.5f + 0.5f * r.normal[p * 3 + size_t(c)] / a, 0.0f, 1.0f)));
-            }
+            }, kPixelBlock);
             frame.image = over_background(img, opacity);
             break;
         }
         case Channel::confidence: {
             // sigmoid of the composited raw confidence, as the C ABI reports it.
-            for (size_t p = 0; p < pixels; ++p) values.data[p] = 1.0f / (1.0f + std::exp(-r.confidence[p]));
+            parallel_for(pixels, [&](size_t p, int) { values.data[p] = 1.0f / (1.0f + std::exp(-r.confidence[p])); }, kPixelBlock);
             frame.image = over_background(colorize(values, 0.0f, 1.0f), opacity);
             break;
         }

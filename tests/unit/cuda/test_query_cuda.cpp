@@ -97,8 +97,16 @@ TEST_CASE("CUDA query: voxel relevancy, mask and instances equal query_scene's o
             const query::QueryEmbeddings e = random_embeddings(rng, 40);
             query::SceneQueryOptions o;
             o.relative_threshold = c.relative;
-            // Random embeddings give relevancies around 0.5: a threshold in the bulk exercises the mask.
-            o.voxel_threshold = 0.45f;
+            // The threshold at the 70th percentile of the scene's own relevancies, so that the
+            // mask holds voxels whatever the random codec gives (0.45 masked nothing for some).
+            {
+                query::SceneQueryOptions probe;
+                probe.voxel_threshold = 0;
+                probe.relative_threshold = 0;
+                std::vector<float> r = query::query_scene(scene, e, probe).voxel_relevancy;
+                std::nth_element(r.begin(), r.begin() + long(r.size() * 7 / 10), r.end());
+                o.voxel_threshold = r[r.size() * 7 / 10];
+            }
             const query::SceneQueryResult cpu = query::query_scene(scene, e, o);
             const query::CudaSceneQuery gpu_query(scene);
             const query::SceneQueryResult gpu = gpu_query.query(e, o);
