@@ -93,7 +93,6 @@ void CudaTrainStep::take_priority(std::vector<double>&) {}
 void CudaTrainStep::download_moments(optim::AdamState&, optim::AdamState&, optim::AdamState&) const {}
 void CudaTrainStep::max_weights(const std::vector<Camera>&, const raster::RenderSettings&, std::vector<float>&) {}
 std::string CudaTrainStep::device_name() const { return {}; }
-size_t CudaTrainStep::device_bytes_in_use() const { return 0; }
 
 }  // namespace langsvr::cuda
 

@@ -223,10 +223,4 @@ void CudaTrainStep::max_weights(const std::vector<Camera>& cameras, const raster
 
 std::string CudaTrainStep::device_name() const { return raster::cuda_device_description(m->raster.device()); }
 
-size_t CudaTrainStep::device_bytes_in_use() const {
-    size_t free_bytes = 0, total = 0;
-    LANGSVR_CUDA_CHECK(cudaMemGetInfo(&free_bytes, &total));
-    return total - free_bytes;
-}
-
 }  // namespace langsvr::cuda

@@ -61,9 +61,8 @@ public:
     void download_moments(optim::AdamState& density, optim::AdamState& sh0, optim::AdamState& shs) const;
     /// Each voxel's max blending weight over `cameras` (geometry only), into max_weight [N].
     void max_weights(const std::vector<Camera>& cameras, const raster::RenderSettings& settings, std::vector<float>& max_weight);
-    /// "NVIDIA H100 ..." and the device memory in use now (all processes), in bytes.
+    /// "NVIDIA H100 ..." (cuda_device_description of the device in use).
     std::string device_name() const;
-    size_t device_bytes_in_use() const;
 
     struct Impl;
 
