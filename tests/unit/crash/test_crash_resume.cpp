@@ -98,14 +98,18 @@ bool running(pid_t pid) {
 
 bool exited_ok(int status) { return WIFEXITED(status) && WEXITSTATUS(status) == 0; }
 
-/// The temporary files of process `pid` in `dir` ("NAME.tmp-PID-XXXXXXXX").
-std::set<std::string> temp_files_of(const fs::path& dir, pid_t pid) {
+/// The temporary files ("NAME.tmp-PID-XXXXXXXX") of process `pid` in `dir` for the files a
+/// kill aims at: the checkpoint, the render and the scene. The training log and plot are left
+/// out: they are rewritten at every progress report, and counting them made the k-th write
+/// mostly a log write, so that kills rarely followed a completed checkpoint.
+std::set<std::string> kill_target_writes_of(const fs::path& dir, pid_t pid) {
     const std::string tag = ".tmp-" + std::to_string(pid) + "-";
     std::set<std::string> names;
     std::error_code ec;
     for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
         const std::string name = it->path().filename().string();
-        if (name.find(tag) != std::string::npos) names.insert(name);
+        const bool target = name.rfind("scene.ckpt", 0) == 0 || name.rfind("test_000.png", 0) == 0 || name.rfind("scene.lsvr", 0) == 0;
+        if (target && name.find(tag) != std::string::npos) names.insert(name);
     }
     return names;
 }
@@ -259,7 +263,7 @@ TEST_CASE("langsvr train killed with SIGKILL at random moments resumes to the un
                 return false;
             };
             while (!done_waiting() && Clock::now() < deadline && running(pid)) {
-                for (const std::string& name : temp_files_of(out, pid)) seen.insert(name);
+                for (const std::string& name : kill_target_writes_of(out, pid)) seen.insert(name);
                 std::this_thread::sleep_for(std::chrono::microseconds(200));
             }
             std::this_thread::sleep_for(std::chrono::microseconds(write_delay_us(rng)));
