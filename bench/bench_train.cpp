@@ -5,7 +5,10 @@
 
 #include <chrono>
 #include <cstdio>
+#include <algorithm>
+#include <cmath>
 #include <filesystem>
+#include <random>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <utility>
@@ -13,7 +16,10 @@
 
 #include "bench_common.h"
 #include "langsvr/image.h"
+#include "langsvr/loss/metrics.h"
 #include "langsvr/render/rasterizer.h"
+#include "langsvr/render/rasterizer_cuda.h"
+#include "langsvr/render/scene_render.h"
 #include "langsvr/train/data_source.h"
 #include "langsvr/train/train_options_io.h"
 #include "langsvr/train/trainer.h"
@@ -40,7 +46,12 @@ usage: bench_train --data SPEC [options]
   --eval-every N     also evaluate the held-out views every N iterations (not counted in the
                      training time; the curve goes to the JSON)
   --threads N        CPU threads (sets LANGSVR_NUM_THREADS)
-  --render-views N   frames timed per channel set, over held-out views (default 10)
+  --profile          time the parts of each iteration (host wall time; GPU time per stage with
+                     --set backend=cuda) and print where training time went
+  --render-views N   frames timed per channel set, over held-out views (default 10; 100 on the GPU)
+  --render-scale S   with --set backend=cuda: the GPU timing renders at S x the view size
+                     (default 1.5, SVRaster's supersampling); held-out PSNR/SSIM come from GPU
+                     renders at the view size
   --out DIR          also write held-out renders DIR/test_NNN.png next to DIR/test_NNN_gt.png
   --json PATH        result file (default bench_train.json), written atomically
 )";
@@ -49,13 +60,94 @@ usage: bench_train --data SPEC [options]
 /// for now (the CPU runs of record are 2000 iterations: 10x shorter than SVRaster's schedule).
 int preset_iterations(const Dataset&) { return 2000; }
 
-std::string fmt_ms(double ms) { return fmt::format("{:.1f}", ms); }
+
+/// The trained scene on the GPU (runs with --set backend=cuda): held-out PSNR and SSIM from GPU
+/// renders, and frame times at `scale` times each view's size for RGB and for every channel
+/// (RGB, depth, normal, a 32-d feature and confidence; an RGB-only scene gets random features
+/// and confidences for the timing). A frame is render_forward plus a stream synchronization:
+/// the image stays in device memory, as a renderer that displays it would keep it.
+struct GpuRenderResults {
+    EvalResult eval;
+    RenderTiming rgb, all;
+    int width = 0, height = 0;  ///< of the timed frames (the first view's, scaled)
+    double device_memory_mb = 0;  ///< in use on the device at the end (cudaMemGetInfo: context included)
+};
+
+RenderTiming time_gpu_frames(raster::CudaRasterizer& gpu, const std::vector<Camera>& cams, const raster::RenderSettings& s,
+                             uint32_t channels, int frames) {
+    gpu.render_forward(cams.front(), s, channels);  // warm-up: buffers grow once
+    gpu.synchronize();
+    RenderTiming t;
+    t.ms_min = 1e300;
+    double total = 0;
+    for (int f = 0; f < frames; ++f) {
+        const auto start = Clock::now();
+        gpu.render_forward(cams[size_t(f) % cams.size()], s, channels);
+        gpu.synchronize();
+        const double ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
+        total += ms;
+        t.ms_min = std::min(t.ms_min, ms);
+    }
+    t.frames = frames;
+    t.ms_per_frame = total / frames;
+    t.fps = 1000.0 / t.ms_per_frame;
+    return t;
+}
+
+GpuRenderResults gpu_render_bench(const VoxelScene& scene, const std::vector<View>& eval_views, const std::vector<Camera>& cams,
+                                  const raster::RenderSettings& s, double scale, int frames) {
+    GpuRenderResults out;
+    raster::CudaRasterizer gpu;
+    raster::SceneParams<float> p = params_of(scene);
+    std::vector<float> feature, confidence;
+    if (p.feature_dim == 0) {
+        constexpr int k = 32;
+        std::mt19937 rng(7);
+        std::uniform_real_distribution<float> u(-1.f, 1.f);
+        feature.resize(scene.num_voxels() * k);
+        confidence.resize(scene.num_voxels());
+        for (float& f : feature) f = u(rng);
+        for (float& c : confidence) c = u(rng);
+        p.feature = feature.data();
+        p.feature_dim = k;
+        p.confidence = confidence.data();
+    }
+    gpu.upload(scene.grid, p);
+    if (!eval_views.empty()) {
+        const auto start = Clock::now();
+        for (const View& v : eval_views) {
+            gpu.render_forward(v.camera, s, raster::channel_rgb);
+            raster::RenderResult<float> r;
+            gpu.download(r);
+            ImageF img(v.camera.width, v.camera.height, 3);
+            for (size_t i = 0; i < img.data.size(); ++i) img.data[i] = std::clamp(r.rgb[i], 0.0f, 1.0f);
+            const ImageF target = to_image_float(v.image);
+            out.eval.psnr += loss::psnr(img, target);
+            out.eval.ssim += loss::ssim(img, target);
+            out.eval.views += 1;
+        }
+        out.eval.psnr /= out.eval.views;
+        out.eval.ssim /= out.eval.views;
+        out.eval.seconds_per_view = std::chrono::duration<double>(Clock::now() - start).count() / out.eval.views;
+    }
+    std::vector<Camera> scaled;
+    for (const Camera& c : cams) scaled.push_back(c.resized(int(std::lround(c.width * scale)), int(std::lround(c.height * scale))));
+    out.width = scaled.front().width;
+    out.height = scaled.front().height;
+    out.rgb = time_gpu_frames(gpu, scaled, s, raster::channel_rgb, frames);
+    out.all = time_gpu_frames(gpu, scaled, s,
+                              raster::channel_rgb | raster::channel_depth | raster::channel_normal | raster::channel_feature |
+                                  raster::channel_confidence,
+                              frames);
+    out.device_memory_mb = raster::cuda_device_memory_in_use_mb(gpu.device());
+    return out;
+}
 
 int run(int argc, char** argv) {
     const cli::Args args(argc, argv, 1,
                          {.values = {"data", "iterations", "max-width", "downscale", "json", "threads", "seed", "render-views", "out",
-                                     "eval-every"},
-                          .flags = {"no-undistort"},
+                                     "eval-every", "render-scale"},
+                          .flags = {"no-undistort", "profile"},
                           .repeated = {"set"}});
     if (args.help()) {
         std::fputs(kUsage, stdout);
@@ -66,7 +158,8 @@ int run(int argc, char** argv) {
     dso.files.downscale = int(args.get_int("downscale", 1, 1));
     dso.files.max_width = int(args.get_int("max-width", 0, 0));
     dso.files.undistort = !args.flag("no-undistort");
-    const int render_views = int(args.get_int("render-views", 10, 1));
+    const long long render_views_arg = args.get_int("render-views", 10, 1);
+    const double render_scale = args.get_double("render-scale", 1.5, true);
     const uint64_t seed = uint64_t(args.get_int("seed", 1, 0, 9223372036854775807LL));
     const std::string json_path = args.get("json", "bench_train.json");
     const std::string out_dir = args.get("out");
@@ -101,6 +194,7 @@ int run(int argc, char** argv) {
     Trainer trainer(data, o);
     const double init_seconds = std::chrono::duration<double>(Clock::now() - init_start).count();
     const size_t initial_voxels = std::as_const(trainer).scene().num_voxels();
+    trainer.set_profiling(args.flag("profile"));
     fmt::print("training {} iterations from {} voxels on {}\n", iterations, initial_voxels, trainer.backend_description());
     std::fflush(stdout);
 
@@ -125,28 +219,60 @@ int run(int argc, char** argv) {
         }
     }
     const double train_seconds = std::chrono::duration<double>(Clock::now() - train_start).count() - curve_seconds;
+    nlohmann::json stages = nlohmann::json::array();
+    if (args.flag("profile")) {
+        fmt::print("\nwhere the training time went ({} iterations, {:.1f} s):\n", iterations, train_seconds);
+        std::vector<std::pair<std::string, std::string>> rows;
+        for (const StageTime& t : trainer.stage_times()) {
+            rows.push_back({t.stage, fmt::format("{:9.1f} ms total, {:7.3f} ms x {} calls, {:5.1f}% of training", t.milliseconds,
+                                                 t.milliseconds / double(std::max<size_t>(t.calls, 1)), t.calls,
+                                                 100.0 * t.milliseconds / (1000.0 * train_seconds))});
+            stages.push_back({{"stage", t.stage}, {"milliseconds", t.milliseconds}, {"calls", t.calls}});
+        }
+        print_table(rows);
+    }
 
+    // The training's device buffers only grow: what is in use now is the run's peak (with the
+    // CUDA context and anything else on the device).
+    const bool on_gpu = trainer.options().backend == "cuda";
+    const double gpu_memory_mb = on_gpu ? raster::cuda_device_memory_in_use_mb() : -1;
     const VoxelScene& scene = std::as_const(trainer).scene();
     const raster::RenderSettings settings = trainer.render_settings();
-
-    nlohmann::json eval = nullptr;
-    EvalResult e;
-    if (!data.test.empty()) {
-        fmt::print("evaluating {} held-out views ...\n", data.test.size());
-        std::fflush(stdout);
-        e = evaluate_views(scene, data.test, settings);
-        eval = {{"views", e.views}, {"psnr", e.psnr}, {"ssim", e.ssim}, {"seconds_per_view", e.seconds_per_view}};
-    }
+    const int render_views = args.has("render-views") ? int(render_views_arg) : on_gpu ? 100 : 10;
 
     // Rendering speed over held-out views (training views if the dataset holds none out).
     const std::vector<View>& render_src = data.test.empty() ? data.train : data.test;
     std::vector<Camera> cams;
     for (const View& v : render_src) cams.push_back(v.camera);
-    fmt::print("timing {} frames per channel set ...\n", render_views);
-    std::fflush(stdout);
-    const RenderTiming t_rgb = time_render(scene, cams, settings, raster::channel_rgb, false, render_views);
-    const RenderTiming t_all = time_render(scene, cams, settings, raster::channel_rgb | raster::channel_depth | raster::channel_normal,
-                                           false, render_views);
+    nlohmann::json eval = nullptr;
+    EvalResult e;
+    RenderTiming t_rgb, t_all;
+    GpuRenderResults gpu;
+    if (on_gpu) {
+        fmt::print("evaluating {} held-out views and timing {} frames per channel set at {}x on the GPU ...\n", data.test.size(),
+                   render_views, render_scale);
+        std::fflush(stdout);
+        gpu = gpu_render_bench(scene, data.test, cams, settings, render_scale, render_views);
+        e = gpu.eval;
+        t_rgb = gpu.rgb;
+        t_all = gpu.all;
+    } else {
+        if (!data.test.empty()) {
+            fmt::print("evaluating {} held-out views ...\n", data.test.size());
+            std::fflush(stdout);
+            e = evaluate_views(scene, data.test, settings);
+        }
+        fmt::print("timing {} frames per channel set ...\n", render_views);
+        std::fflush(stdout);
+        t_rgb = time_render(scene, cams, settings, raster::channel_rgb, false, render_views);
+        t_all = time_render(scene, cams, settings, raster::channel_rgb | raster::channel_depth | raster::channel_normal, false,
+                            render_views);
+    }
+    if (!data.test.empty())
+        eval = {{"views", e.views}, {"psnr", e.psnr}, {"ssim", e.ssim}, {"seconds_per_view", e.seconds_per_view},
+                {"renderer", on_gpu ? "cuda" : "cpu"}};
+    const std::string all_channels = on_gpu ? "rgb_depth_normal_feature32_confidence" : "rgb_depth_normal";
+    const int timed_w = on_gpu ? gpu.width : cams.front().width, timed_h = on_gpu ? gpu.height : cams.front().height;
 
     if (!out_dir.empty()) {
         fs::create_directories(out_dir);
@@ -181,6 +307,7 @@ int run(int argc, char** argv) {
         {"seconds_per_iteration", train_seconds / iterations},
         {"eval", eval},
         {"eval_curve", curve},
+        {"stages", stages},
         {"options", train_options_to_json(o)},
         {"psnr", data.test.empty() ? nlohmann::json(nullptr) : nlohmann::json(e.psnr)},
         {"ssim", data.test.empty() ? nlohmann::json(nullptr) : nlohmann::json(e.ssim)},
@@ -188,10 +315,14 @@ int run(int argc, char** argv) {
         {"voxels", scene.num_voxels()},
         {"sh_degree", scene.active_sh_degree},
         {"peak_rss_mb", peak_mb >= 0 ? nlohmann::json(peak_mb) : nlohmann::json(nullptr)},
+        {"peak_gpu_memory_mb", gpu_memory_mb >= 0 ? nlohmann::json(gpu_memory_mb) : nlohmann::json(nullptr)},
         {"render",
          {{"split", data.test.empty() ? "train" : "test"},
+          {"renderer", on_gpu ? "cuda" : "cpu"},
+          {"width", timed_w},
+          {"height", timed_h},
           {"rgb", t_rgb.to_json()},
-          {"rgb_depth_normal", t_all.to_json()}}},
+          {all_channels, t_all.to_json()}}},
     };
     j.update(provenance(argc, argv, threads));
 
@@ -206,9 +337,12 @@ int run(int argc, char** argv) {
         {"held-out PSNR", data.test.empty() ? "n/a" : fmt::format("{:.2f} dB", e.psnr)},
         {"held-out SSIM", data.test.empty() ? "n/a" : fmt::format("{:.4f}", e.ssim)},
         {"voxels", fmt::format("{} (from {})", scene.num_voxels(), initial_voxels)},
-        {"peak memory", peak_mb >= 0 ? fmt::format("{:.0f} MB", peak_mb) : "n/a"},
-        {"render RGB", fmt::format("{} ms/frame, {:.1f} FPS", fmt_ms(t_rgb.ms_per_frame), t_rgb.fps)},
-        {"render RGB+depth+normal", fmt::format("{} ms/frame, {:.1f} FPS", fmt_ms(t_all.ms_per_frame), t_all.fps)},
+        {"peak memory (host)", peak_mb >= 0 ? fmt::format("{:.0f} MB", peak_mb) : "n/a"},
+        {"peak GPU memory", gpu_memory_mb >= 0 ? fmt::format("{:.0f} MiB (in use on the device after training)", gpu_memory_mb) : "n/a"},
+        {fmt::format("render RGB ({}, {}x{})", on_gpu ? "GPU" : "CPU", timed_w, timed_h),
+         fmt::format("{:.2f} ms/frame, {:.1f} FPS", t_rgb.ms_per_frame, t_rgb.fps)},
+        {fmt::format("render {} ({}x{})", on_gpu ? "RGB+depth+normal+feature32+confidence" : "RGB+depth+normal", timed_w, timed_h),
+         fmt::format("{:.2f} ms/frame, {:.1f} FPS", t_all.ms_per_frame, t_all.fps)},
         {"threads", fmt::format("{}", threads)},
         {"machine", fmt::format("{} (nproc {})", cpu_model(), available_cpus())},
         {"git commit", LANGSVR_GIT_COMMIT},

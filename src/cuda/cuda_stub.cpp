@@ -21,6 +21,7 @@ bool cuda_device_available(std::string* reason, int) {
     return false;
 }
 std::string cuda_device_description(int) { return kNoCuda; }
+double cuda_device_memory_in_use_mb(int) { return -1; }
 
 struct CudaRasterizer::Impl {};
 
@@ -43,6 +44,11 @@ CudaFrameStats CudaRasterizer::stats() const { no_cuda(); }
 void* CudaRasterizer::stream() const { no_cuda(); }
 void CudaRasterizer::synchronize() const { no_cuda(); }
 int CudaRasterizer::device() const { no_cuda(); }
+void CudaRasterizer::set_profiling(bool) { no_cuda(); }
+std::vector<CudaStageTime> CudaRasterizer::stage_times() const { no_cuda(); }
+void CudaRasterizer::reset_stage_times() { no_cuda(); }
+void CudaRasterizer::begin_stages() { no_cuda(); }
+void CudaRasterizer::mark_stage(const char*) { no_cuda(); }
 
 }  // namespace langsvr::raster
 
@@ -93,6 +99,8 @@ void CudaTrainStep::take_priority(std::vector<double>&) {}
 void CudaTrainStep::download_moments(optim::AdamState&, optim::AdamState&, optim::AdamState&) const {}
 void CudaTrainStep::max_weights(const std::vector<Camera>&, const raster::RenderSettings&, std::vector<float>&) {}
 std::string CudaTrainStep::device_name() const { return {}; }
+void CudaTrainStep::set_profiling(bool) {}
+std::vector<raster::CudaStageTime> CudaTrainStep::stage_times() const { return {}; }
 
 }  // namespace langsvr::cuda
 

@@ -16,6 +16,7 @@
 
 #include "cuda_check.h"
 #include "device_buffer.h"
+#include "stage_timer.h"
 #include "raster_kernels.h"
 
 #ifndef LANGSVR_CUDA_ARCHS
@@ -136,11 +137,28 @@ std::string cuda_device_description(int device) {
            ", built for architectures " + LANGSVR_CUDA_ARCHS;
 }
 
+double cuda_device_memory_in_use_mb(int device) {
+    int previous = 0;
+    if (cudaGetDevice(&previous) != cudaSuccess || cudaSetDevice(device) != cudaSuccess) {
+        (void)cudaGetLastError();
+        return -1;
+    }
+    size_t free_bytes = 0, total_bytes = 0;
+    const cudaError_t e = cudaMemGetInfo(&free_bytes, &total_bytes);
+    (void)cudaSetDevice(previous);
+    if (e != cudaSuccess) {
+        (void)cudaGetLastError();
+        return -1;
+    }
+    return double(total_bytes - free_bytes) / (1024.0 * 1024.0);
+}
+
 // ---- the context ---------------------------------------------------------------------------------
 
 struct CudaRasterizer::Impl {
     int device = 0;
     cudaStream_t stream = nullptr;
+    StageTimer timer;  // set_profiling
 
     // scene
     bool has_scene = false;
@@ -272,6 +290,22 @@ CudaRasterizer& CudaRasterizer::operator=(CudaRasterizer&&) noexcept = default;
 int CudaRasterizer::device() const { return m->device; }
 void* CudaRasterizer::stream() const { return m->stream; }
 
+void CudaRasterizer::set_profiling(bool on) {
+    m->activate();
+    m->timer.reset();
+    m->timer.enable(on);
+}
+std::vector<CudaStageTime> CudaRasterizer::stage_times() const {
+    m->activate();
+    return m->timer.totals();
+}
+void CudaRasterizer::reset_stage_times() {
+    m->activate();
+    m->timer.reset();
+}
+void CudaRasterizer::begin_stages() { m->timer.begin(m->stream); }
+void CudaRasterizer::mark_stage(const char* name) { m->timer.mark(name, m->stream); }
+
 void CudaRasterizer::synchronize() const {
     m->activate();
     m->sync();
@@ -356,6 +390,7 @@ void CudaRasterizer::Impl::forward(const Camera& cam, const RenderSettings& s, u
     const DevSettings ds = to_device(s);
     const DevScene scene = scene_view();
     const bool want_rgb = (ch & channel_rgb) != 0;
+    timer.begin(stream);
 
     // 1. projection, culling, octants, colours; duplicates per voxel and their prefix sum
     rect.resize(N);
@@ -371,6 +406,7 @@ void CudaRasterizer::Impl::forward(const Camera& cam, const RenderSettings& s, u
                           want_rgb ? rgb_active.data() : nullptr, stream);
         const size_t bytes = inclusive_sum_temp_bytes(int(N));
         inclusive_sum(temp_storage(bytes), bytes, dup_counts.data(), dup_incl.data(), int(N), stream);
+        timer.mark("forward: project and count", stream);
         total = read_back(dup_incl.data() + (N - 1));
     }
     if (total > uint64_t(std::numeric_limits<int32_t>::max()))
@@ -395,6 +431,7 @@ void CudaRasterizer::Impl::forward(const Camera& cam, const RenderSettings& s, u
     }
     tile_offsets.resize(size_t(tiles()) + 1);
     launch_tile_offsets(entries ? keys[sorted].data() : nullptr, uint32_t(entries), tiles(), tile_offsets.data(), stream);
+    timer.mark("forward: duplicate and sort", stream);
 
     // 4. the tile walk
     const size_t np = npix();
@@ -428,6 +465,7 @@ void CudaRasterizer::Impl::forward(const Camera& cam, const RenderSettings& s, u
     a.pixel_hits = pixel_hits.data();
     a.max_weight_bits = (s.track_max_weight && N > 0) ? max_weight.data() : nullptr;
     launch_forward(a, tiles(), stream);
+    timer.mark("forward: tile walk", stream);
     has_frame = true;
 }
 
@@ -512,9 +550,11 @@ void CudaRasterizer::Impl::backward(const RenderSettings& s, const OutputGradien
     const bool dist = dist_scale > 0.f, has_target = concentrate > 0.f && g_rgb;
 
     // Hit offsets per pixel from the forward pass's counts.
+    timer.begin(stream);
     hit_end.resize(np);
     const size_t scan_bytes = inclusive_sum_temp_bytes(int(np));
     inclusive_sum(temp_storage(scan_bytes), scan_bytes, pixel_hits.data(), hit_end.data(), int(np), stream);
+    timer.mark("backward: hit offsets", stream);
     const uint64_t total = read_back(hit_end.data() + (np - 1));
     hits = size_t(total);
     if (total == 0) return;  // nothing contributes: every gradient is zero
@@ -541,6 +581,7 @@ void CudaRasterizer::Impl::backward(const RenderSettings& s, const OutputGradien
     r.dist_unit = float(s.distortion_unit);
     r.error_flag = error_flag.data();
     launch_forward(r, tiles(), stream);
+    timer.mark("backward: record walk", stream);
 
     // Accumulators of this call.
     const bool want_density = (groups & raster::grad_density) != 0, want_sh = (groups & raster::grad_sh) && g_rgb;
@@ -579,6 +620,7 @@ void CudaRasterizer::Impl::backward(const RenderSettings& s, const OutputGradien
     b.grad_conf = (groups & raster::grad_confidence) && g_conf ? grad_conf.data() : nullptr;
     b.grad_priority = (groups & raster::grad_priority) ? grad_priority.data() : nullptr;
     launch_backward(b, tiles(), stream);
+    timer.mark("backward: tile walk", stream);
 
     if (b.acc_corner || b.acc_rgb) {
         ChainArgs c;
@@ -593,6 +635,7 @@ void CudaRasterizer::Impl::backward(const RenderSettings& s, const OutputGradien
         c.grad_density = b.acc_corner ? grad_density.data() : nullptr;
         c.grad_sh = b.acc_rgb ? grad_sh.data() : nullptr;
         launch_chain(c, stream);
+        timer.mark("backward: chain to corners and SH", stream);
     }
     if (read_back(error_flag.data()) != 0)
         throw Error(Status::internal, "render_backward (CUDA): the record pass found other hits than the forward pass "

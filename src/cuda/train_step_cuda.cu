@@ -141,11 +141,13 @@ TrainStepResult CudaTrainStep::step(int view, const Camera& camera, const TrainS
         LANGSVR_CUDA_CHECK(cudaStreamSynchronize(s));
         result.total += t_total;
     }
+    r.mark_stage("step: losses");
     // Density and SH gradients restart every iteration; the priority accumulates until the next
     // structure change (take_priority), as on the CPU.
     const raster::CudaGradientView g = r.device_gradients();
     LANGSVR_CUDA_CHECK(cudaMemsetAsync(g.density, 0, m->num_points * sizeof(float), s));
     LANGSVR_CUDA_CHECK(cudaMemsetAsync(g.sh, 0, m->num_voxels * raster::kShCoeffStride * sizeof(float), s));
+    r.mark_stage("step: zero gradients");
     raster::OutputGradients<float> dL;
     dL.rgb = m->dL_drgb.data();
     dL.transmittance = t_losses ? m->dL_dT.data() : nullptr;
@@ -153,6 +155,7 @@ TrainStepResult CudaTrainStep::step(int view, const Camera& camera, const TrainS
     r.render_backward_device(st.render, dL, raster::grad_density | raster::grad_sh | raster::grad_priority);
 
     const raster::CudaSceneView scene = r.device_scene();
+    r.begin_stages();
     optim::AdamSettings adam = st.adam;
     adam.lr = st.lr_density;
     cuda::adam_step(scene.density, g.density, m->num_points, 1, 0, 1, m->m_density.data(), m->v_density.data(), ++m->step_density, adam, s);
@@ -163,6 +166,7 @@ TrainStepResult CudaTrainStep::step(int view, const Camera& camera, const TrainS
         cuda::adam_step(scene.sh, g.sh, m->num_voxels, raster::kShCoeffStride, 3, raster::kShCoeffStride, m->m_shs.data(), m->v_shs.data(),
                         ++m->step_shs, adam, s);
     }
+    r.mark_stage("step: adam");
     return result;
 }
 
@@ -222,5 +226,7 @@ void CudaTrainStep::max_weights(const std::vector<Camera>& cameras, const raster
 }
 
 std::string CudaTrainStep::device_name() const { return raster::cuda_device_description(m->raster.device()); }
+void CudaTrainStep::set_profiling(bool on) { m->raster.set_profiling(on); }
+std::vector<raster::CudaStageTime> CudaTrainStep::stage_times() const { return m->raster.stage_times(); }
 
 }  // namespace langsvr::cuda

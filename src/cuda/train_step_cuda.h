@@ -18,6 +18,7 @@
 #include "langsvr/grid/octree_grid.h"
 #include "langsvr/optim/adam.h"
 #include "langsvr/render/rasterizer.h"
+#include "langsvr/render/rasterizer_cuda.h"
 
 namespace langsvr::cuda {
 
@@ -63,6 +64,9 @@ public:
     void max_weights(const std::vector<Camera>& cameras, const raster::RenderSettings& settings, std::vector<float>& max_weight);
     /// "NVIDIA H100 ..." (cuda_device_description of the device in use).
     std::string device_name() const;
+    /// GPU time per stage of the iterations (CudaRasterizer::set_profiling).
+    void set_profiling(bool on);
+    std::vector<raster::CudaStageTime> stage_times() const;
 
     struct Impl;
 

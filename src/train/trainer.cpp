@@ -180,6 +180,31 @@ void Trainer::setup_gpu() {
     m_device_stale = m_gpu_layout_changed = true;
 }
 
+void Trainer::set_profiling(bool on) {
+    m_profiling = on;
+    m_host_stages.clear();
+    if (m_gpu) m_gpu->set_profiling(on);
+}
+
+std::vector<StageTime> Trainer::stage_times() const {
+    std::vector<StageTime> out = m_host_stages;
+    if (m_gpu)
+        for (const raster::CudaStageTime& t : m_gpu->stage_times()) out.push_back({"gpu: " + t.stage, t.milliseconds, t.calls});
+    return out;
+}
+
+void Trainer::add_host_time(const char* name, Clock::time_point start) {
+    if (!m_profiling) return;
+    const double ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
+    for (StageTime& t : m_host_stages)
+        if (t.stage == name) {
+            t.milliseconds += ms;
+            t.calls += 1;
+            return;
+        }
+    m_host_stages.push_back({name, ms, 1});
+}
+
 std::string Trainer::backend_description() const {
     return m_gpu ? "CUDA: " + m_gpu->device_name() : fmt::format("CPU, {} threads", num_threads());
 }
@@ -577,6 +602,7 @@ void Trainer::sync_host(bool with_moments) const {
 
 void Trainer::sync_device() {
     if (!m_gpu || !m_device_stale) return;
+    const auto start = Clock::now();
     if (m_gpu_layout_changed) {
         if (m_state.priority.size() != m_scene.num_voxels()) m_state.priority.assign(m_scene.num_voxels(), 0.0);
         m_gpu->set_scene(m_scene.grid, m_scene.fields.density, m_scene.fields.sh);
@@ -586,6 +612,7 @@ void Trainer::sync_device() {
         m_gpu->set_params(m_scene.fields.density, m_scene.fields.sh);
     }
     m_device_stale = false;
+    add_host_time("host: upload to the GPU", start);
 }
 
 bool Trainer::step(TrainProgress* progress) {
@@ -608,12 +635,17 @@ bool Trainer::step(TrainProgress* progress) {
     double mse = 0, total = 0;
     if (m_gpu) total = gpu_iteration(view_index, settings, it, mse);
     else total = cpu_iteration(view_index, settings, use_language, lifting, it, mse);
+    add_host_time("host: iteration (render, losses, backward, Adam; uploads included)", start);
 
     TrainProgress local;
     TrainProgress& p = progress ? *progress : local;
     p.event.clear();
     const int adapt = scaled(m_options.adapt_every);
-    if (!lifting && it % adapt == 0 && it <= m_options.iterations - adapt / 2) adapt_structure(&p);
+    if (!lifting && it % adapt == 0 && it <= m_options.iterations - adapt / 2) {
+        const auto adapt_start = Clock::now();
+        adapt_structure(&p);
+        add_host_time("host: structure change", adapt_start);
+    }
     if (!lifting && it % adapt == 0 && m_scene.active_sh_degree < std::min(kMaxShDegree, m_options.sh_degree_max))
         m_scene.active_sh_degree += 1;
 
@@ -627,7 +659,9 @@ bool Trainer::step(TrainProgress* progress) {
     p.eta_seconds = m_state.elapsed_seconds / it * (m_options.iterations - it);
     if (!m_options.checkpoint_path.empty() &&
         ((m_options.checkpoint_every > 0 && it % m_options.checkpoint_every == 0) || it == m_options.iterations)) {
+        const auto save_start = Clock::now();
         save_checkpoint(m_options.checkpoint_path);
+        add_host_time("host: checkpoint", save_start);
         p.event += (p.event.empty() ? "" : "; ") + std::string("checkpoint saved");
     }
     return true;
@@ -636,7 +670,10 @@ bool Trainer::step(TrainProgress* progress) {
 void Trainer::adapt_structure(TrainProgress* progress) {
     const int it = m_state.iteration, total = m_options.iterations;
     const int first = scaled(m_options.adapt_every);
+    auto part_start = Clock::now();
     sync_host(false);  // the GPU's parameters and priority, when it trains
+    add_host_time("host: structure change: download from the GPU", part_start);
+    part_start = Clock::now();
     const size_t before = m_scene.num_voxels();
     std::string event;
 
@@ -654,6 +691,8 @@ void Trainer::adapt_structure(TrainProgress* progress) {
             for (size_t v = 0; v < before; ++v) max_w[v] = std::max(max_w[v], r.max_weight[v]);
         }
     }
+    add_host_time("host: structure change: max weights", part_start);
+    part_start = Clock::now();
 
     if (it <= int(m_options.prune_until * total)) {
         const double span = std::max(1.0, m_options.prune_until * total - first);
@@ -676,6 +715,8 @@ void Trainer::adapt_structure(TrainProgress* progress) {
         }
     }
 
+    add_host_time("host: structure change: prune", part_start);
+    part_start = Clock::now();
     const size_t n = m_scene.num_voxels();
     if (it <= int(m_options.subdivide_until * total) && n < m_options.max_voxels) {
         const std::vector<float> footprint = max_screen_footprint(m_scene.grid, m_train_cameras, stats.near_plane);
@@ -701,6 +742,7 @@ void Trainer::adapt_structure(TrainProgress* progress) {
             event += fmt::format("{}subdivided {} voxels", event.empty() ? "" : ", ", candidates.size());
         }
     }
+    add_host_time("host: structure change: subdivide", part_start);
     m_state.priority.assign(m_scene.num_voxels(), 0.0);
     // The parameter layout changed: restart Adam's moments (as SVRaster does).
     m_state.density.reset(0);

@@ -27,6 +27,7 @@
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "langsvr/render/rasterizer.h"
 
@@ -39,6 +40,9 @@ bool cuda_device_available(std::string* reason = nullptr, int device = 0);
 
 /// One line naming the device (name, compute capability, memory), or why none is usable.
 std::string cuda_device_description(int device = 0);
+/// Device memory in use (total minus free, from cudaMemGetInfo) in MiB: every context and
+/// process on the device counts. -1 when it cannot be read (no CUDA, no such device).
+double cuda_device_memory_in_use_mb(int device = 0);
 
 /// Parameter groups render_backward computes.
 enum GradientGroups : uint32_t {
@@ -95,6 +99,13 @@ struct CudaFrameStats {
     size_t hits = 0;     ///< contributing (pixel, voxel) pairs of the last backward pass (0 before)
 };
 
+/// GPU time of one stage of the passes, summed since profiling was enabled (set_profiling).
+struct CudaStageTime {
+    std::string stage;  ///< e.g. "forward: sort", "backward: tile walk"
+    double milliseconds = 0;
+    size_t calls = 0;
+};
+
 /// A GPU scene and render context: device copies of one Grid and its float parameters, the
 /// buffers of one frame (reused, grown as needed), and gradient accumulators.
 class CudaRasterizer {
@@ -145,6 +156,18 @@ public:
     CudaOutputView device_outputs() const;
     CudaGradientView device_gradients();
     CudaFrameStats stats() const;
+    /// Profiling for benchmarks: with it on, the passes record CUDA events between their stages
+    /// (no extra synchronization), and stage_times() sums the GPU time per stage. Off by default.
+    void set_profiling(bool on);
+    /// Per stage, in first-seen order, since profiling was enabled or reset (waits for the GPU).
+    std::vector<CudaStageTime> stage_times() const;
+    void reset_stage_times();
+    /// For callers that queue their own work on stream() (a trainer's losses and optimizer):
+    /// begin_stages() starts a sequence, mark_stage(name) ends the stage `name` (a string that
+    /// outlives the context, e.g. a literal) at this point of the stream. No-ops when profiling is off.
+    void begin_stages();
+    void mark_stage(const char* name);
+
     /// The cudaStream_t all work runs on.
     void* stream() const;
     /// Waits for all queued work; throws Error if any of it failed.

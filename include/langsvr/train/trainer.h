@@ -16,6 +16,7 @@
 ///  - SH degree starts at `sh_degree_start` and grows by one every `adapt_every` iterations.
 #pragma once
 
+#include <chrono>
 #include <cstdint>
 #include <functional>
 #include <memory>
@@ -182,6 +183,13 @@ struct TrainingMemoryEstimate {
 /// CPU threads, `largest_view_pixels` the biggest training image.
 TrainingMemoryEstimate training_memory_estimate(int feature_channels, int threads, size_t largest_view_pixels);
 
+/// Time spent in one part of training (Trainer::stage_times).
+struct StageTime {
+    std::string stage;  ///< "host: ..." wall time on the host, "gpu: ..." GPU time of a stage
+    double milliseconds = 0;
+    size_t calls = 0;
+};
+
 class Trainer {
 public:
     /// Initializes the grid from the dataset's bounds and training cameras. Throws Error on bad
@@ -216,6 +224,12 @@ public:
         sync_host(true);
         return m_state;
     }
+    /// Where training time goes, for benchmarks: with profiling on, the host wall time of each
+    /// iteration's parts (the iteration, structure changes and their parts, uploads, checkpoints)
+    /// and with the CUDA backend the GPU time of each stage. Adds no synchronization. Off by default.
+    void set_profiling(bool on);
+    std::vector<StageTime> stage_times() const;
+
     /// "CPU, N threads" or "CUDA: <device>".
     std::string backend_description() const;
     const TrainOptions& options() const { return m_options; }
@@ -256,6 +270,8 @@ private:
     /// into m_scene / m_state; upload m_scene (and m_state's moments) when they changed here.
     void sync_host(bool with_moments) const;
     void sync_device();
+    /// Adds the time since `start` to host stage `name` (profiling only).
+    void add_host_time(const char* name, std::chrono::steady_clock::time_point start);
 
     const Dataset& m_dataset;
     TrainOptions m_options;
@@ -275,6 +291,8 @@ private:
     mutable bool m_host_stale = false;  ///< the GPU holds newer parameters than m_scene
     bool m_device_stale = false;        ///< m_scene changed on the host: upload before the next iteration
     bool m_gpu_layout_changed = false;  ///< ... with a new grid (set_scene rather than set_params)
+    bool m_profiling = false;
+    std::vector<StageTime> m_host_stages;
 };
 
 /// Reads only the scene stored in a training checkpoint (for rendering and evaluation).
