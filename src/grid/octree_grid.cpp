@@ -8,6 +8,7 @@
 #include <numeric>
 
 #include "langsvr/util/parallel.h"
+#include "langsvr/util/radix_sort.h"
 
 namespace langsvr {
 
@@ -45,7 +46,11 @@ void Grid::assign(std::vector<uint64_t> new_paths, std::vector<uint8_t> new_leve
         throw Error(Status::internal, "Grid::assign: paths and levels differ in length");
     std::vector<uint32_t> order(new_paths.size());
     std::iota(order.begin(), order.end(), 0u);
-    std::sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) { return new_paths[a] < new_paths[b]; });
+    // Prune and subdivide hand their voxels over in path order already: no sort needed then.
+    if (!std::is_sorted(new_paths.begin(), new_paths.end())) {
+        std::vector<uint64_t> keys = new_paths;
+        radix_sort_pairs(keys, order);
+    }
     paths.resize(order.size());
     levels.resize(order.size());
     for (size_t n = 0; n < order.size(); ++n) {
@@ -58,6 +63,8 @@ void Grid::assign(std::vector<uint64_t> new_paths, std::vector<uint8_t> new_leve
 
 void Grid::rebuild_corners() {
     const size_t n = paths.size();
+    if (n > size_t(UINT32_MAX) / 8)
+        throw Error(Status::out_of_memory, fmt::format("grid: {} voxels; corner slots are numbered in 32 bits (at most 536870911 voxels)", n));
     std::vector<uint64_t> keys(n * 8);
     parallel_for(n, [&](size_t v, int) {
         uint32_t i, j, k;
@@ -68,13 +75,17 @@ void Grid::rebuild_corners() {
                                               (k + (c & 1)) << shift);
         }
     }, 4096);
-    point_keys = keys;
-    std::sort(point_keys.begin(), point_keys.end());
-    point_keys.erase(std::unique(point_keys.begin(), point_keys.end()), point_keys.end());
+    // Sorting the keys with their slots numbers the unique points in key order in one pass.
+    std::vector<uint32_t> slot(n * 8);
+    std::iota(slot.begin(), slot.end(), 0u);
+    radix_sort_pairs(keys, slot);
+    point_keys.clear();
     corners.resize(n * 8);
-    parallel_for(n * 8, [&](size_t e, int) {
-        corners[e] = uint32_t(std::lower_bound(point_keys.begin(), point_keys.end(), keys[e]) - point_keys.begin());
-    }, 1 << 14);
+    for (size_t e = 0; e < keys.size(); ++e) {
+        if (e == 0 || keys[e] != keys[e - 1]) point_keys.push_back(keys[e]);
+        corners[slot[e]] = uint32_t(point_keys.size() - 1);
+    }
+    point_keys.shrink_to_fit();
 }
 
 void Grid::check_invariants() const {

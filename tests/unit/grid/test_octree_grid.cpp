@@ -1,6 +1,7 @@
 // SPDX-License-Identifier: Apache-2.0
 #include <algorithm>
 #include <cmath>
+#include <numeric>
 #include <random>
 
 #include "langsvr/grid/voxel_scene.h"
@@ -159,4 +160,65 @@ TEST_CASE("initialization: bounded block and unbounded background shells") {
     CHECK(outside < 3 * inside);
     // Every camera centre lies inside some leaf of the unbounded grid (cameras sit in the shells).
     for (const Camera& c : cams) CHECK(s2.grid.locate(c.position) >= 0);
+}
+
+TEST_CASE("Grid::assign of shuffled mixed-level leaves: sorted paths and the reference corner numbering") {
+    std::random_device rd;
+    const uint32_t seed = rd();
+    INFO("seed " << seed);
+    std::mt19937_64 rng(seed);
+    // Random disjoint leaves: a dense level-3 block with random cells split once or twice.
+    Grid g = Grid::dense({0, 0, 0}, 2.0, 3);
+    std::vector<uint64_t> paths;
+    std::vector<uint8_t> levels;
+    for (size_t v = 0; v < g.num_voxels(); ++v) {
+        const int splits = int(rng() % 3);
+        if (splits == 0) {
+            paths.push_back(g.paths[v]);
+            levels.push_back(g.levels[v]);
+            continue;
+        }
+        const int level = g.levels[v] + splits;
+        const uint64_t children = uint64_t(1) << (3 * splits);
+        for (uint64_t c = 0; c < children; ++c) {
+            paths.push_back(g.paths[v] | (c << (3 * (kMaxLevel - level))));
+            levels.push_back(uint8_t(level));
+        }
+    }
+    std::vector<size_t> perm(paths.size());
+    std::iota(perm.begin(), perm.end(), size_t(0));
+    std::shuffle(perm.begin(), perm.end(), rng);
+    std::vector<uint64_t> shuffled_paths;
+    std::vector<uint8_t> shuffled_levels;
+    for (size_t i : perm) {
+        shuffled_paths.push_back(paths[i]);
+        shuffled_levels.push_back(levels[i]);
+    }
+    Grid h;
+    h.center = g.center;
+    h.extent = g.extent;
+    std::vector<uint32_t> order;
+    h.assign(shuffled_paths, shuffled_levels, &order);
+    h.check_invariants();
+    REQUIRE(h.num_voxels() == paths.size());
+    for (size_t n = 0; n < order.size(); ++n) CHECK(h.paths[n] == shuffled_paths[order[n]]);
+    CHECK(std::is_sorted(h.paths.begin(), h.paths.end()));
+    // The reference numbering: the sorted unique corner keys, each slot the index of its key.
+    std::vector<uint64_t> keys;
+    for (size_t v = 0; v < h.num_voxels(); ++v) {
+        uint32_t i, j, k;
+        ijk_from_path(h.paths[v], h.levels[v], i, j, k);
+        const int shift = kMaxLevel - h.levels[v];
+        for (uint32_t c = 0; c < 8; ++c)
+            keys.push_back(pack_corner_key((i + ((c >> 2) & 1)) << shift, (j + ((c >> 1) & 1)) << shift, (k + (c & 1)) << shift));
+    }
+    std::vector<uint64_t> unique_keys = keys;
+    std::sort(unique_keys.begin(), unique_keys.end());
+    unique_keys.erase(std::unique(unique_keys.begin(), unique_keys.end()), unique_keys.end());
+    CHECK(h.point_keys == unique_keys);
+    REQUIRE(h.corners.size() == keys.size());
+    size_t wrong = 0;
+    for (size_t e = 0; e < keys.size(); ++e)
+        wrong += h.corners[e] != uint32_t(std::lower_bound(unique_keys.begin(), unique_keys.end(), keys[e]) - unique_keys.begin());
+    CHECK(wrong == 0);
 }

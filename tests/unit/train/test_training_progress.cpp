@@ -85,3 +85,39 @@ TEST_CASE("render_rgb returns an image of the camera's size with values in [0, 1
     CHECK(hi <= 1.0f);
     CHECK(hi > lo);  // not a blank image after training
 }
+
+TEST_CASE("profiling: stage times count every iteration and structure change, and change nothing") {
+    const Dataset& data = tiny_dataset();
+    TrainOptions o = tiny_train_options(40);
+    o.feature_dim = 0;
+    o.adapt_every = 20000 * 10 / 40;  // a structure change every 10 iterations
+    o.checkpoint_path.clear();
+    Trainer profiled(data, o), plain(data, o);
+    CHECK(profiled.stage_times().empty());  // off by default
+    profiled.set_profiling(true);
+    profiled.run();
+    plain.run();
+    check_same_scene(profiled.scene(), plain.scene());  // timing does not touch the training
+    auto find = [&](const std::string& name) -> StageTime {
+        for (const StageTime& t : profiled.stage_times())
+            if (t.stage == name) return t;
+        FAIL("no stage " << name);
+        return {};
+    };
+    const StageTime iteration = find("host: iteration (render, losses, backward, Adam; uploads included)");
+    CHECK(iteration.calls == 40);
+    CHECK(iteration.milliseconds > 0);
+    const StageTime change = find("host: structure change");
+    CHECK(change.calls == 3);  // at iterations 10, 20 and 30 (none within the last half interval)
+    // The parts of a structure change add up to at most the whole.
+    double parts = 0;
+    for (const char* part : {"host: structure change: download from the GPU", "host: structure change: max weights",
+                             "host: structure change: prune", "host: structure change: subdivide"}) {
+        const StageTime t = find(part);
+        CHECK(t.calls == 3);
+        parts += t.milliseconds;
+    }
+    CHECK(parts <= change.milliseconds * 1.001 + 0.01);
+    profiled.set_profiling(false);
+    CHECK(profiled.stage_times().empty());
+}
