@@ -40,11 +40,15 @@ foreach(name ${LANGSVR_FUZZ_TARGETS})
   set_tests_properties(fuzz_${name} PROPERTIES TIMEOUT 300 LABELS fuzz)
 endforeach()
 
-# stb's decoders instrumented (see the file). Without UBSan's shift checks: stb 2.27's JPEG bit
-# reader shifts by 32 or more on corrupt data (its code_bits goes negative), undefined behaviour
-# that langsvr cannot prevent from outside and that does not touch memory; every other check stays.
+# stb's decoders instrumented (see the file). Without two of UBSan's checks, for arithmetic that
+# stb 2.27 gets wrong on corrupt JPEG data and that langsvr cannot prevent from outside (the
+# values come out of the entropy-coded data), neither of which touches memory (docs/fuzzing.md):
+#  - shift: its bit reader shifts by 32 or more (its code_bits goes negative);
+#  - signed-integer-overflow: DC prediction times the quantizer overflows an int
+#    (stbi__jpeg_decode_block; stb 2.28 added the checks).
+# ASan and every other UBSan check stay on.
 target_sources(fuzz_image PRIVATE stb_image_instrumented.cpp)
-set_source_files_properties(stb_image_instrumented.cpp PROPERTIES COMPILE_OPTIONS "-fno-sanitize=shift")
+set_source_files_properties(stb_image_instrumented.cpp PROPERTIES COMPILE_OPTIONS "-fno-sanitize=shift,signed-integer-overflow")
 target_link_libraries(fuzz_image PRIVATE langsvr_stb)
 
 # Writes the seed corpora from the library's own writers (tests/fuzz/make_corpus.cpp).

@@ -455,3 +455,14 @@ TEST_CASE("an EXR header claiming more pixels or larger tiles than the file can 
     LANGSVR_CHECK_ERROR_CONTAINS(decode_image_float(reinterpret_cast<const uint8_t*>(exr.data()), exr.size(), "w.exr"),
                                  "w.exr: corrupt or truncated EXR: the header claims 16000x16000 pixels of 4 bytes");
 }
+
+TEST_CASE("a JPEG whose DC prediction overflows stb's arithmetic fails with an error naming the file") {
+    // Found by fuzz_image (tests/fuzz/corpus/image/regress-jpeg-dc-overflow): stb_image 2.27
+    // multiplies the accumulated DC prediction by the quantizer in an int, which overflows on
+    // this corrupt data (UBSan; stb 2.28 checks it). The product only feeds a coefficient, and
+    // the decode then fails on the corrupt data that follows: a format error, nothing else.
+    const std::string found = read_all(std::string(LANGSVR_TEST_DATA_DIR) + "/../fuzz/corpus/image/regress-jpeg-dc-overflow");
+    const auto* p = reinterpret_cast<const uint8_t*>(found.data());
+    LANGSVR_CHECK_ERROR_STATUS(decode_image8(p, found.size(), "dc.jpg"), Status::format_error);
+    LANGSVR_CHECK_ERROR_CONTAINS(decode_image8(p, found.size(), "dc.jpg"), "dc.jpg: cannot decode image");
+}
