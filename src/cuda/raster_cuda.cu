@@ -628,7 +628,7 @@ void CudaRasterizer::Impl::backward(const RenderSettings& s, const OutputGradien
         c.cam = r.cam;
         c.sh_degree = settings.sh_degree;
         c.rect = rect.data();
-        c.rgb_active = rgb_active.empty() ? nullptr : rgb_active.data();
+        c.rgb_active = rgb_active.empty() || s.color_clamp_straight_through ? nullptr : rgb_active.data();
         c.acc_corner = b.acc_corner;
         c.acc_normal = b.acc_normal;
         c.acc_rgb = b.acc_rgb;

@@ -586,7 +586,7 @@ __global__ void chain_kernel(const ChainArgs A) {
     if (A.grad_sh && A.acc_rgb && A.rect[v].x >= 0) {
         const float d[3] = {A.acc_rgb[size_t(v) * 3], A.acc_rgb[size_t(v) * 3 + 1], A.acc_rgb[size_t(v) * 3 + 2]};
         if (d[0] == 0.f && d[1] == 0.f && d[2] == 0.f) return;
-        const unsigned bits = A.rgb_active[v];
+        const unsigned bits = A.rgb_active ? A.rgb_active[v] : 7u;  // null: straight through the clamp
         const bool active[3] = {(bits & 1u) != 0, (bits & 2u) != 0, (bits & 4u) != 0};
         sh_to_rgb_backward(A.sh_degree, view_direction(A.scene, A.cam, v), d, active, A.grad_sh + size_t(v) * kShCoeffStride);
     }

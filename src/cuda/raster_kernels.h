@@ -127,7 +127,7 @@ struct ChainArgs {
     DevCamera cam;
     int sh_degree = 3;
     const int4* rect = nullptr;
-    const uint8_t* rgb_active = nullptr;  ///< [N] bit c: colour channel c passed the clamp
+    const uint8_t* rgb_active = nullptr;  ///< [N] bit c: colour channel c passed the clamp; null: straight through
     const float* acc_corner = nullptr;
     const float* acc_normal = nullptr;
     const float* acc_rgb = nullptr;

@@ -497,7 +497,7 @@ void render_backward(const Grid& grid, const SceneParams<T>& params, const Camer
             if (fwd.binned.pixel_rect[v * 4] < 0) return;
             const Vec3<T> dir = normalized(Vec3<T>(grid.voxel_center(v) - cam.position));
             bool active[3];
-            for (int c = 0; c < 3; ++c) active[c] = fwd.voxel_rgb_active[v * 3 + c] != 0;
+            for (int c = 0; c < 3; ++c) active[c] = s.color_clamp_straight_through || fwd.voxel_rgb_active[v * 3 + c] != 0;
             sh_to_rgb_backward(s.sh_degree, dir, &drgb[v * 3], active, grads.sh + v * kShCoeffStride);
         }, 4096);
     }

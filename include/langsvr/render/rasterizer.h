@@ -73,6 +73,12 @@ struct RenderSettings {
     /// If false, the feature and confidence gradients reach only the feature and confidence
     /// fields, not the densities (language follows the geometry instead of reshaping it).
     bool language_moves_geometry = true;
+    /// The gradient of the colour clamp max(0, SH + 0.5), in render_backward only. true (the
+    /// default, as SVRaster does): straight through, as if there were no clamp, so a channel that
+    /// training pushed below 0 can come back. false: exact, zero where the clamp is active; such a
+    /// voxel channel then never learns again from that direction (on lego at 100x100 it cost 2.3 dB
+    /// held-out: dark speckle). Finite-difference tests use false.
+    bool color_clamp_straight_through = true;
 };
 
 /// The argument checks of a render call, shared by the CPU and CUDA rasterizers (inline, no fmt):

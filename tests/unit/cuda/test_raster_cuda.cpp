@@ -266,6 +266,34 @@ TEST_CASE("cuda: backward equals the CPU float backward for every gradient group
     }
 }
 
+TEST_CASE("cuda: the colour clamp's gradient, straight through and exact, equals the CPU's") {
+    if (!gpu_or_skip()) return;
+    CudaRasterizer gpu;
+    const SceneCase c{11, 3, 0, 64, 48, 1, true, false};
+    Scene sc = make_scene(c);
+    // DC terms giving colours of -0.5..1.5 at degree 0: the clamp at 0 is active for a quarter of the channels.
+    std::mt19937_64 rng(c.seed + 2000);
+    std::uniform_real_distribution<double> dc(-1.0, 1.0);
+    for (size_t v = 0; v < sc.grid.num_voxels(); ++v)
+        for (int ch = 0; ch < 3; ++ch) sc.params.sh[v * 48 + size_t(ch)] = dc(rng) / 0.28209479177387814;
+    sc.fparams = to_float(sc.params);
+    const RandomOutputGradients dl(rng, size_t(c.width) * c.height, c.k);
+    RenderResult<float> fwd;
+    render_forward(sc.grid, sc.fparams.view(), sc.camera, smooth_settings(c), channel_rgb, fwd);
+    size_t clamped = 0;
+    for (size_t v = 0; v < sc.grid.num_voxels(); ++v)
+        for (int ch = 0; ch < 3; ++ch) clamped += fwd.binned.pixel_rect[v * 4] >= 0 && fwd.voxel_rgb_active[v * 3 + size_t(ch)] == 0;
+    REQUIRE(clamped > 0);
+    for (bool straight : {true, false}) {
+        RenderSettings s = smooth_settings(c);
+        s.color_clamp_straight_through = straight;
+        const std::string label = describe(c, sc.grid.num_voxels()) + (straight ? " clamp straight through" : " clamp exact") +
+                                  ", " + std::to_string(clamped) + " clamped visible channels";
+        CAPTURE(label);
+        MESSAGE(check_backward(gpu, sc, s, channels_of(c), dl.view(), label, 1e-4));
+    }
+}
+
 TEST_CASE("cuda: backward of single outputs (rgb, depth, normal, feature, confidence, transmittance alone)") {
     if (!gpu_or_skip()) return;
     CudaRasterizer gpu;

@@ -58,6 +58,7 @@ RenderSettings test_settings() {
     s.early_stop_transmittance = 0;
     s.use_background = true;
     s.background = {0.3f, 0.6f, 0.9f};
+    s.color_clamp_straight_through = false;  // the exact gradient: what finite differences see
     return s;
 }
 
@@ -300,4 +301,51 @@ TEST_CASE("rasterizer: language_moves_geometry = false keeps feature and confide
     CHECK(on > 0);  // the features do reach the geometry by default
     for (double g : d_off) CHECK(g == 0.0);
     CHECK(f_on == f_off);  // and the feature gradients are the same either way
+}
+
+TEST_CASE("colour clamp: straight through, a clamped channel's SH gradient is the one it would have just above 0") {
+    // With a loss linear in the image, a voxel's colour gradient sum_pixels w dL/dC does not depend
+    // on its own colour. So the straight-through gradient at colour -delta (clamped to 0) must equal
+    // the exact gradient at colour +delta, and the exact gradient at -delta must be 0.
+    std::random_device rd;
+    const uint64_t seed = rd();
+    CAPTURE(seed);
+    std::mt19937_64 rng(seed);
+    const Grid grid = test::random_grid(rng, 2);
+    test::RandomParams below = test::random_params(rng, grid, 0);
+    const Camera cam = test::random_camera(rng, 20, 16);
+    RenderSettings s = test_settings();
+    s.sh_degree = 0;  // colour = 0.5 + Y_0 sh_dc
+    constexpr double kY0 = 0.28209479177387814, kDelta = 1e-3;
+    test::RandomParams above = below;
+    std::vector<size_t> clamped;
+    for (size_t v = 0; v < grid.num_voxels(); v += 2) {  // every other voxel, channel 1 (green)
+        below.sh[v * 48 + 1] = (-kDelta - 0.5) / kY0;
+        above.sh[v * 48 + 1] = (kDelta - 0.5) / kY0;
+        clamped.push_back(v);
+    }
+    const LinearLoss loss(rng, size_t(cam.width) * cam.height, 0);
+    auto sh_gradient = [&](const test::RandomParams& p, bool straight_through) {
+        RenderSettings b = s;
+        b.color_clamp_straight_through = straight_through;
+        RenderResult<double> fwd;
+        render_forward(grid, p.view(), cam, b, channel_rgb, fwd);
+        std::vector<double> g(p.sh.size(), 0.0);
+        ParamGradients<double> grads{nullptr, g.data(), nullptr, nullptr, nullptr};
+        render_backward(grid, p.view(), cam, b, fwd, loss.gradients(), grads);
+        return g;
+    };
+    const std::vector<double> through = sh_gradient(below, true), exact_below = sh_gradient(below, false),
+                              exact_above = sh_gradient(above, false);
+    size_t seen = 0;
+    for (size_t v : clamped) {
+        CAPTURE(v);
+        CHECK(exact_below[v * 48 + 1] == 0.0);
+        CHECK(through[v * 48 + 1] == doctest::Approx(exact_above[v * 48 + 1]).epsilon(1e-9));
+        seen += exact_above[v * 48 + 1] != 0.0;
+    }
+    CHECK(seen > 0);  // some clamped voxels are visible
+    // Channels the clamp let through get the same gradient either way.
+    for (size_t v = 0; v < grid.num_voxels(); ++v)
+        for (int c : {0, 2}) CHECK(through[v * 48 + size_t(c)] == exact_below[v * 48 + size_t(c)]);
 }
