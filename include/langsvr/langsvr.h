@@ -252,7 +252,8 @@ LANGSVR_API langsvr_status langsvr_query_result_best_box(const langsvr_query_res
                                                          double box_max[3], double center[3]);
 /** Number of connected groups of masked voxels (instances). */
 LANGSVR_API int32_t langsvr_query_result_num_instances(const langsvr_query_result* result);
-/** Box, centroid, voxel count and peak relevancy of instance `index`, largest peak first. */
+/** Box, centroid, voxel count and peak relevancy of instance `index`; instances come most voxels
+ *  first (ties: highest peak first), so instance 0 is the best match. */
 LANGSVR_API langsvr_status langsvr_query_result_instance(const langsvr_query_result* result, int32_t index, double box_min[3],
                                                          double box_max[3], double center[3], uint64_t* voxel_count,
                                                          float* peak_relevancy);

@@ -310,12 +310,14 @@ void add_instances(const Grid& grid, const std::vector<uint32_t>& masked, SceneQ
         }
     }
     for (int i = 0; i < count; ++i) r.instances[size_t(i)].center = r.instances[size_t(i)].center * (1.0 / volume[size_t(i)]);
-    // Best first; voxel_instance follows the new order.
+    // Best first, the largest group: peak relevancies saturate near 1 (0.9995 for the object and
+    // for a few stray voxels alike), so ranking by the peak picked small stray groups. Ties: the
+    // higher peak. voxel_instance follows the new order.
     std::vector<int> order(static_cast<size_t>(count));
     std::iota(order.begin(), order.end(), 0);
     std::stable_sort(order.begin(), order.end(), [&](int a, int b) {
         const QueryInstance &x = r.instances[size_t(a)], &y = r.instances[size_t(b)];
-        return x.peak_relevancy != y.peak_relevancy ? x.peak_relevancy > y.peak_relevancy : x.voxels > y.voxels;
+        return x.voxels != y.voxels ? x.voxels > y.voxels : x.peak_relevancy > y.peak_relevancy;
     });
     std::vector<QueryInstance> sorted(static_cast<size_t>(count));
     std::vector<int> rank(static_cast<size_t>(count));

@@ -1024,7 +1024,7 @@ class QueryResult(_Handle):
 
     @property
     def instances(self) -> List[Instance]:
-        """The connected groups of masked voxels, largest peak relevancy first."""
+        """The connected groups of masked voxels, most voxels first (ties: highest peak relevancy first)."""
         out = []
         with _use(self) as h:
             for i in range(int(lib.langsvr_query_result_num_instances(h))):

@@ -569,8 +569,8 @@ class TestQuery(Base):
             best = r.best_box
             self.assertIsNotNone(best)
             self.assertEqual(best, (instances[0].box_min, instances[0].box_max, instances[0].center))
-            peaks = [i.peak_relevancy for i in instances]
-            self.assertEqual(peaks, sorted(peaks, reverse=True))
+            order = [(i.voxel_count, i.peak_relevancy) for i in instances]
+            self.assertEqual(order, sorted(order, reverse=True))
             self.assertEqual(sum(i.voxel_count for i in instances), int(r.voxel_mask.sum()))
         else:
             self.assertIsNone(r.best_box)

@@ -64,7 +64,7 @@ struct SceneQueryResult {
     // 3D
     std::vector<float> voxel_relevancy;  ///< [N]
     std::vector<uint8_t> voxel_mask;     ///< [N]
-    std::vector<QueryInstance> instances;  ///< highest peak first
+    std::vector<QueryInstance> instances;  ///< most voxels first (ties: highest peak first)
     std::vector<int> voxel_instance;       ///< [N] index into instances of each masked voxel, else -1
 };
 

@@ -101,6 +101,11 @@ TEST_CASE("scene query: the 3D mask keeps relevant opaque voxels and groups them
         CHECK(inst.box_min.x < inst.box_max.x);
         CHECK(inst.peak_relevancy > 0.5f);
     }
+    // Best first: the larger group, whatever the peaks (they saturate near 1 in trained scenes).
+    for (size_t i = 1; i < ball.instances.size(); ++i) {
+        const auto &a = ball.instances[i - 1], &b = ball.instances[i];
+        CHECK((a.voxels > b.voxels || (a.voxels == b.voxels && a.peak_relevancy >= b.peak_relevancy)));
+    }
     const query::SceneQueryResult mug = query::query_scene(scene, query::embed_text(*encoder, "mug"), strict);
     for (size_t v = 0; v < 64; ++v) CHECK(mug.voxel_mask[v] == 0);
     CHECK(mug.instances.empty());

@@ -91,6 +91,14 @@ TEST_CASE("language training: a text query lights up the named object in a train
     REQUIRE(!r.instances.empty());
     const query::QueryInstance& best = r.instances[0];
     const synth::SynthObject& obj = s.objects[target];
+    for (size_t i = 0; i < std::min<size_t>(r.instances.size(), 5); ++i) {
+        const query::QueryInstance& q = r.instances[i];
+        MESSAGE("instance " << i << ": " << q.voxels << " voxels, peak " << q.peak_relevancy << ", box (" << q.box_min.x << ", "
+                            << q.box_min.y << ", " << q.box_min.z << ") - (" << q.box_max.x << ", " << q.box_max.y << ", "
+                            << q.box_max.z << ")");
+    }
+    MESSAGE("object box (" << obj.bbox_min.x << ", " << obj.bbox_min.y << ", " << obj.bbox_min.z << ") - (" << obj.bbox_max.x << ", "
+                           << obj.bbox_max.y << ", " << obj.bbox_max.z << ")");
     const bool overlap = best.box_min.x <= obj.bbox_max.x && best.box_max.x >= obj.bbox_min.x && best.box_min.y <= obj.bbox_max.y &&
                          best.box_max.y >= obj.bbox_min.y && best.box_min.z <= obj.bbox_max.z && best.box_max.z >= obj.bbox_min.z;
     CHECK(overlap);
