@@ -75,23 +75,13 @@ private:
             if (!m_pending[i].name) continue;
             float ms = 0;
             LANGSVR_CUDA_CHECK(cudaEventElapsedTime(&ms, m_pending[i - 1].event, m_pending[i].event));
-            add(m_pending[i].name, ms);
+            add_stage_time(m_totals, m_pending[i].name, ms);
         }
         // The last event stays, at the pool's front, as the start of what follows it in the
         // same sequence (pending[i] always uses m_pool[i]).
         std::swap(m_pool[0], m_pool[m_used - 1]);
         m_used = 1;
         m_pending.assign(1, {m_pool[0], nullptr});
-    }
-
-    void add(const char* name, double ms) {
-        for (CudaStageTime& t : m_totals)
-            if (t.stage == name) {
-                t.milliseconds += ms;
-                t.calls += 1;
-                return;
-            }
-        m_totals.push_back({name, ms, 1});
     }
 
     static constexpr size_t kMaxPending = 128;

@@ -195,14 +195,7 @@ std::vector<StageTime> Trainer::stage_times() const {
 
 void Trainer::add_host_time(const char* name, Clock::time_point start) {
     if (!m_profiling) return;
-    const double ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
-    for (StageTime& t : m_host_stages)
-        if (t.stage == name) {
-            t.milliseconds += ms;
-            t.calls += 1;
-            return;
-        }
-    m_host_stages.push_back({name, ms, 1});
+    add_stage_time(m_host_stages, name, std::chrono::duration<double, std::milli>(Clock::now() - start).count());
 }
 
 std::string Trainer::backend_description() const {

@@ -30,6 +30,7 @@
 #include <vector>
 
 #include "langsvr/render/rasterizer.h"
+#include "langsvr/util/stage_time.h"
 
 namespace langsvr::raster {
 
@@ -99,12 +100,9 @@ struct CudaFrameStats {
     size_t hits = 0;     ///< contributing (pixel, voxel) pairs of the last backward pass (0 before)
 };
 
-/// GPU time of one stage of the passes, summed since profiling was enabled (set_profiling).
-struct CudaStageTime {
-    std::string stage;  ///< e.g. "forward: sort", "backward: tile walk"
-    double milliseconds = 0;
-    size_t calls = 0;
-};
+/// GPU time of one stage of the passes, summed since profiling was enabled (set_profiling);
+/// stages are named e.g. "forward: duplicate and sort", "backward: tile walk".
+using CudaStageTime = StageTime;
 
 /// A GPU scene and render context: device copies of one Grid and its float parameters, the
 /// buffers of one frame (reused, grown as needed), and gradient accumulators.

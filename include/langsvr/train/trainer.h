@@ -29,6 +29,7 @@
 #include "langsvr/render/rasterizer.h"
 #include "langsvr/render/scene_render.h"
 #include "langsvr/scene.h"
+#include "langsvr/util/stage_time.h"
 
 namespace langsvr {
 
@@ -183,13 +184,6 @@ struct TrainingMemoryEstimate {
 /// CPU threads, `largest_view_pixels` the biggest training image.
 TrainingMemoryEstimate training_memory_estimate(int feature_channels, int threads, size_t largest_view_pixels);
 
-/// Time spent in one part of training (Trainer::stage_times).
-struct StageTime {
-    std::string stage;  ///< "host: ..." wall time on the host, "gpu: ..." GPU time of a stage
-    double milliseconds = 0;
-    size_t calls = 0;
-};
-
 class Trainer {
 public:
     /// Initializes the grid from the dataset's bounds and training cameras. Throws Error on bad
@@ -226,7 +220,8 @@ public:
     }
     /// Where training time goes, for benchmarks: with profiling on, the host wall time of each
     /// iteration's parts (the iteration, structure changes and their parts, uploads, checkpoints)
-    /// and with the CUDA backend the GPU time of each stage. Adds no synchronization. Off by default.
+    /// and with the CUDA backend the GPU time of each stage. Stages named "host: ..." are host wall
+    /// time, "gpu: ..." GPU time from CUDA events. Adds no synchronization. Off by default.
     void set_profiling(bool on);
     std::vector<StageTime> stage_times() const;
 
