@@ -604,7 +604,10 @@ TEST_CASE("feature modulation: prototype init makes m_f a soft nearest-target lo
     std::vector<std::vector<float>> prototypes(distinct, std::vector<float>(k));
     for (auto& p : prototypes) {
         double n2 = 0;
-        for (float& v : p) n2 += (v = float(normal(rng))) * double(v);
+        for (float& v : p) {
+            v = float(normal(rng));
+            n2 += double(v) * double(v);
+        }
         for (float& v : p) v = float(v / std::sqrt(n2));  // unit length, as the codecs' latents
     }
     // 60 targets, each one of the 5 prototypes: duplicates must not take two slots.
