@@ -60,22 +60,21 @@ usage: bench_train --data SPEC [options]
 /// for now (the CPU runs of record are 2000 iterations: 10x shorter than SVRaster's schedule).
 int preset_iterations(const Dataset&) { return 2000; }
 
-
 /// The trained scene on the GPU (runs with --set backend=cuda): held-out PSNR and SSIM from GPU
 /// renders, and frame times at `scale` times each view's size for RGB and for every channel
-/// (RGB, depth, normal, a 32-d feature and confidence; an RGB-only scene gets random features
-/// and confidences for the timing). A frame is render_forward plus a stream synchronization:
+/// (RGB, depth, normal, the scene's features, or 32-d random ones for an RGB-only scene, and
+/// confidence). A frame is render_forward plus a stream synchronization:
 /// the image stays in device memory, as a renderer that displays it would keep it.
 struct GpuRenderResults {
     EvalResult eval;
     RenderTiming rgb, all;
     int width = 0, height = 0;  ///< of the timed frames (the first view's, scaled)
-    double device_memory_mb = 0;  ///< in use on the device at the end (cudaMemGetInfo: context included)
+    int feature_dim = 0;        ///< feature channels of the all-channel timing
 };
 
 RenderTiming time_gpu_frames(raster::CudaRasterizer& gpu, const std::vector<Camera>& cams, const raster::RenderSettings& s,
                              uint32_t channels, int frames) {
-    gpu.render_forward(cams.front(), s, channels);  // warm-up: buffers grow once
+    for (const Camera& c : cams) gpu.render_forward(c, s, channels);  // warm-up: buffers grow to the largest view
     gpu.synchronize();
     RenderTiming t;
     t.ms_min = 1e300;
@@ -113,6 +112,7 @@ GpuRenderResults gpu_render_bench(const VoxelScene& scene, const std::vector<Vie
         p.confidence = confidence.data();
     }
     gpu.upload(scene.grid, p);
+    out.feature_dim = p.feature_dim;
     if (!eval_views.empty()) {
         const auto start = Clock::now();
         for (const View& v : eval_views) {
@@ -139,7 +139,6 @@ GpuRenderResults gpu_render_bench(const VoxelScene& scene, const std::vector<Vie
                               raster::channel_rgb | raster::channel_depth | raster::channel_normal | raster::channel_feature |
                                   raster::channel_confidence,
                               frames);
-    out.device_memory_mb = raster::cuda_device_memory_in_use_mb(gpu.device());
     return out;
 }
 
@@ -271,7 +270,8 @@ int run(int argc, char** argv) {
     if (!data.test.empty())
         eval = {{"views", e.views}, {"psnr", e.psnr}, {"ssim", e.ssim}, {"seconds_per_view", e.seconds_per_view},
                 {"renderer", on_gpu ? "cuda" : "cpu"}};
-    const std::string all_channels = on_gpu ? "rgb_depth_normal_feature32_confidence" : "rgb_depth_normal";
+    const std::string all_channels =
+        on_gpu ? fmt::format("rgb_depth_normal_feature{}_confidence", gpu.feature_dim) : std::string("rgb_depth_normal");
     const int timed_w = on_gpu ? gpu.width : cams.front().width, timed_h = on_gpu ? gpu.height : cams.front().height;
 
     if (!out_dir.empty()) {
@@ -341,7 +341,8 @@ int run(int argc, char** argv) {
         {"peak GPU memory", gpu_memory_mb >= 0 ? fmt::format("{:.0f} MiB (in use on the device after training)", gpu_memory_mb) : "n/a"},
         {fmt::format("render RGB ({}, {}x{})", on_gpu ? "GPU" : "CPU", timed_w, timed_h),
          fmt::format("{:.2f} ms/frame, {:.1f} FPS", t_rgb.ms_per_frame, t_rgb.fps)},
-        {fmt::format("render {} ({}x{})", on_gpu ? "RGB+depth+normal+feature32+confidence" : "RGB+depth+normal", timed_w, timed_h),
+        {fmt::format("render {} ({}x{})", on_gpu ? fmt::format("RGB+depth+normal+feature{}+confidence", gpu.feature_dim) : "RGB+depth+normal",
+                     timed_w, timed_h),
          fmt::format("{:.2f} ms/frame, {:.1f} FPS", t_all.ms_per_frame, t_all.fps)},
         {"threads", fmt::format("{}", threads)},
         {"machine", fmt::format("{} (nproc {})", cpu_model(), available_cpus())},

@@ -246,8 +246,8 @@ LANGSVR_API const float* langsvr_query_result_voxel_relevancy(const langsvr_quer
 /** Per-voxel 3D mask [num_voxels]: 1 where the voxel is not empty and its relevancy passes both
  *  thresholds of the options. */
 LANGSVR_API const uint8_t* langsvr_query_result_voxel_mask(const langsvr_query_result* result, uint64_t* count);
-/** World-space box of the best match: the connected group of masked voxels holding the most
- *  relevant voxel. NOT_FOUND if no voxel passed the threshold. center may be NULL. */
+/** World-space box of the best match: instance 0, the largest connected group of masked voxels.
+ *  NOT_FOUND if no voxel passed the threshold. center may be NULL. */
 LANGSVR_API langsvr_status langsvr_query_result_best_box(const langsvr_query_result* result, double box_min[3],
                                                          double box_max[3], double center[3]);
 /** Number of connected groups of masked voxels (instances). */

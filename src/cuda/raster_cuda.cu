@@ -303,8 +303,14 @@ void CudaRasterizer::reset_stage_times() {
     m->activate();
     m->timer.reset();
 }
-void CudaRasterizer::begin_stages() { m->timer.begin(m->stream); }
-void CudaRasterizer::mark_stage(const char* name) { m->timer.mark(name, m->stream); }
+void CudaRasterizer::begin_stages() {
+    m->activate();
+    m->timer.begin(m->stream);
+}
+void CudaRasterizer::mark_stage(const char* name) {
+    m->activate();
+    m->timer.mark(name, m->stream);
+}
 
 void CudaRasterizer::synchronize() const {
     m->activate();
@@ -408,6 +414,7 @@ void CudaRasterizer::Impl::forward(const Camera& cam, const RenderSettings& s, u
         inclusive_sum(temp_storage(bytes), bytes, dup_counts.data(), dup_incl.data(), int(N), stream);
         timer.mark("forward: project and count", stream);
         total = read_back(dup_incl.data() + (N - 1));
+        timer.mark("forward: list-length read-back (host round trip)", stream);
     }
     if (total > uint64_t(std::numeric_limits<int32_t>::max()))
         throw Error(Status::out_of_memory, "render_forward (CUDA): " + std::to_string(total) +
@@ -556,6 +563,7 @@ void CudaRasterizer::Impl::backward(const RenderSettings& s, const OutputGradien
     inclusive_sum(temp_storage(scan_bytes), scan_bytes, pixel_hits.data(), hit_end.data(), int(np), stream);
     timer.mark("backward: hit offsets", stream);
     const uint64_t total = read_back(hit_end.data() + (np - 1));
+    timer.mark("backward: hit-count read-back (host round trip)", stream);
     hits = size_t(total);
     if (total == 0) return;  // nothing contributes: every gradient is zero
 

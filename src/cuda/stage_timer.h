@@ -2,8 +2,9 @@
 // GPU time per named stage of a stream's work, from CUDA events, for benchmarks
 // (CudaRasterizer::set_profiling). begin() starts a sequence; each mark(name) ends the stage
 // `name` there, so a stage's time is the GPU time between the event before it and its own. The
-// host's gaps between sequences are never counted. Events are folded into the totals when 128
-// are pending or totals() is called, so that profiling adds no synchronization per pass.
+// host's gaps between sequences are never counted; within a sequence a stage includes any host
+// work the stream waited for (mark a read-back as a stage of its own). Events are folded into the
+// totals when 128 are pending or totals() is called: one wait per 128 events, none per pass.
 // Disabled (the default), every call returns at once. Internal to src/cuda.
 #pragma once
 
@@ -63,7 +64,8 @@ private:
         }
         cudaEvent_t e = m_pool[m_used++];
         LANGSVR_CUDA_CHECK(cudaEventRecord(e, s));
-        // A stage right after another sequence's end still measures from its own start.
+        // The very first event has nothing before it: it starts a sequence. (After a fold the
+        // last event stays pending, so a mark without begin() measures from it.)
         if (name && m_pending.empty()) name = nullptr;
         m_pending.push_back({e, name});
     }

@@ -141,7 +141,7 @@ TrainStepResult CudaTrainStep::step(int view, const Camera& camera, const TrainS
         LANGSVR_CUDA_CHECK(cudaStreamSynchronize(s));
         result.total += t_total;
     }
-    r.mark_stage("step: losses");
+    r.mark_stage("step: losses (with their read-backs of the loss values)");
     // Density and SH gradients restart every iteration; the priority accumulates until the next
     // structure change (take_priority), as on the CPU.
     const raster::CudaGradientView g = r.device_gradients();

@@ -202,8 +202,13 @@ std::shared_ptr<const QueryAnswer> SceneViewer::query(const std::string& text) {
     auto answer = std::make_shared<QueryAnswer>();
     answer->text = text;
     answer->result = query::query_scene(m->scene, query::embed_text(*m->encoder, text), m->options.query);
-    if (!answer->result.instances.empty())
-        answer->display_high = std::max(answer->display_low + 1e-3f, answer->result.instances.front().peak_relevancy);
+    // The heat scale tops out at the highest peak of any instance (instance 0 is the largest
+    // group, not necessarily the brightest).
+    if (!answer->result.instances.empty()) {
+        float peak = 0.0f;
+        for (const query::QueryInstance& q : answer->result.instances) peak = std::max(peak, q.peak_relevancy);
+        answer->display_high = std::max(answer->display_low + 1e-3f, peak);
+    }
     answer->milliseconds = milliseconds_since(start);
     m->cache.push_front(answer);
     while (m->cache.size() > m->options.query_cache) m->cache.pop_back();

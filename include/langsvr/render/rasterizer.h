@@ -76,8 +76,9 @@ struct RenderSettings {
     /// The gradient of the colour clamp max(0, SH + 0.5), in render_backward only. true (the
     /// default, as SVRaster does): straight through, as if there were no clamp, so a channel that
     /// training pushed below 0 can come back. false: exact, zero where the clamp is active; such a
-    /// voxel channel then never learns again from that direction (on lego at 100x100 it cost 2.3 dB
-    /// held-out: dark speckle). Finite-difference tests use false.
+    /// voxel channel then never learns again from that direction (on lego at 100x100 the preset
+    /// scored 24.5 dB held-out with it, 31.3 dB without: docs/benchmarks.md). Finite-difference
+    /// tests use false.
     bool color_clamp_straight_through = true;
 };
 

@@ -137,7 +137,8 @@ public:
     /// Back-propagates host dL/d(output) through the last forward pass and ADDS the selected
     /// parameter gradients into the device accumulators (see zero_gradients). `settings` must
     /// equal the forward pass's in every field the forward pass uses; its backward-only fields
-    /// (lambda_distortion, distortion_unit, lambda_color_concentration, language_moves_geometry)
+    /// (lambda_distortion, distortion_unit, lambda_color_concentration, language_moves_geometry,
+    /// color_clamp_straight_through)
     /// apply here, as on the CPU. Output gradient buffers have the RenderResult layouts.
     void render_backward(const RenderSettings& settings, const OutputGradients<float>& dL_doutput,
                          uint32_t groups = grad_all);
@@ -155,7 +156,8 @@ public:
     CudaGradientView device_gradients();
     CudaFrameStats stats() const;
     /// Profiling for benchmarks: with it on, the passes record CUDA events between their stages
-    /// (no extra synchronization), and stage_times() sums the GPU time per stage. Off by default.
+    /// (one wait per 128 events, none per pass), and stage_times() sums the GPU time per stage,
+    /// read-backs to the host as stages of their own. Off by default.
     void set_profiling(bool on);
     /// Per stage, in first-seen order, since profiling was enabled or reset (waits for the GPU).
     std::vector<CudaStageTime> stage_times() const;

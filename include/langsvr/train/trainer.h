@@ -221,7 +221,8 @@ public:
     /// Where training time goes, for benchmarks: with profiling on, the host wall time of each
     /// iteration's parts (the iteration, structure changes and their parts, uploads, checkpoints)
     /// and with the CUDA backend the GPU time of each stage. Stages named "host: ..." are host wall
-    /// time, "gpu: ..." GPU time from CUDA events. Adds no synchronization. Off by default.
+    /// time, "gpu: ..." GPU time from CUDA events. Adds no synchronization per iteration (the GPU
+    /// timer waits once per 128 events). Off by default.
     void set_profiling(bool on);
     std::vector<StageTime> stage_times() const;
 

@@ -16,8 +16,9 @@
 namespace langsvr {
 
 /// Sorts `keys` ascending and permutes `values` (same length) with them; equal keys keep their
-/// order (stable). Only the bits below the highest set bit of the largest key are sorted on, 11
-/// bits a pass, so 51-bit keys take 5 passes over the data. Single-threaded and deterministic.
+/// order (stable). Only the bits up to and including the highest set bit of any key are sorted
+/// on, 11 bits a pass, so 51-bit keys take 5 passes over the data. Single-threaded and
+/// deterministic. Extra memory: one more copy of the keys and of the values.
 template <class Value>
 void radix_sort_pairs(std::vector<uint64_t>& keys, std::vector<Value>& values) {
     if (keys.size() != values.size()) throw Error(Status::internal, "radix_sort_pairs: keys and values differ in length");

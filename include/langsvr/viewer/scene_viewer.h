@@ -67,7 +67,7 @@ struct QueryAnswer {
     std::string text;
     query::SceneQueryResult result;  ///< voxel_relevancy, voxel_mask, instances (no 2D map)
     float display_low = 0.5f;        ///< relevancy shown as no heat (the pairwise-softmax midpoint)
-    float display_high = 1.0f;       ///< relevancy shown as full heat (the best match's peak)
+    float display_high = 1.0f;       ///< relevancy shown as full heat (the highest peak of any instance)
     double milliseconds = 0;         ///< to embed and answer it
 };
 

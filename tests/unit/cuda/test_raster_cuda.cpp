@@ -271,7 +271,8 @@ TEST_CASE("cuda: the colour clamp's gradient, straight through and exact, equals
     CudaRasterizer gpu;
     const SceneCase c{11, 3, 0, 64, 48, 1, true, false};
     Scene sc = make_scene(c);
-    // DC terms giving colours of -0.5..1.5 at degree 0: the clamp at 0 is active for a quarter of the channels.
+    // DC terms giving colours of -0.5..1.5 (plus the small higher-degree terms of the random SH):
+    // the clamp at 0 is active for about a quarter of the channels.
     std::mt19937_64 rng(c.seed + 2000);
     std::uniform_real_distribution<double> dc(-1.0, 1.0);
     for (size_t v = 0; v < sc.grid.num_voxels(); ++v)

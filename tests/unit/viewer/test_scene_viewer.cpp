@@ -98,7 +98,9 @@ TEST_CASE("viewer: the relevancy view heats the queried object only, and its box
     CHECK(direct.voxel_mask == answer->result.voxel_mask);
     CHECK(best.box_max.x <= 0.01);
     CHECK(best.box_max.z <= 0.01);
-    CHECK(answer->display_high == doctest::Approx(best.peak_relevancy));
+    float highest_peak = 0;
+    for (const query::QueryInstance& q : answer->result.instances) highest_peak = std::max(highest_peak, q.peak_relevancy);
+    CHECK(answer->display_high == doctest::Approx(highest_peak));
     CHECK(v.query("ball").get() == answer.get());  // cached
 
     const viewer::Frame rgb = v.render({cam, viewer::Channel::rgb, "", false});
