@@ -184,6 +184,25 @@ struct RenderTiming {
     nlohmann::json to_json() const { return {{"frames", frames}, {"ms_per_frame", ms_per_frame}, {"ms_min", ms_min}, {"fps", fps}}; }
 };
 
+/// Times `frames` calls of frame(i), i = 0 .. frames-1, on the host clock: mean, fastest, FPS.
+template <class Frame>
+RenderTiming time_frames(int frames, Frame&& frame) {
+    RenderTiming t;
+    t.frames = std::max(1, frames);
+    double total = 0, best = 1e300;
+    for (int i = 0; i < t.frames; ++i) {
+        const auto start = Clock::now();
+        frame(i);
+        const double ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
+        total += ms;
+        best = std::min(best, ms);
+    }
+    t.ms_per_frame = total / t.frames;
+    t.ms_min = best;
+    t.fps = t.ms_per_frame > 0 ? 1000.0 / t.ms_per_frame : 0;
+    return t;
+}
+
 /// Times `frames` renders of `channels` over `cameras` (cycled) after one untimed warm-up render
 /// of the first camera. With `backward`, each frame is render_forward (hits kept, as training
 /// does) followed by render_backward with dL/drgb = 1 into density and SH gradient buffers.
@@ -208,20 +227,7 @@ inline RenderTiming time_render(const VoxelScene& scene, const std::vector<Camer
         if (backward) raster::render_backward(scene.grid, params, cam, settings, r, dL, grads);
     };
     one(cameras[0]);  // warm-up: page in the scene, grow the allocator
-    RenderTiming t;
-    t.frames = std::max(1, frames);
-    double total = 0, best = 1e300;
-    for (int i = 0; i < t.frames; ++i) {
-        const auto start = Clock::now();
-        one(cameras[size_t(i) % cameras.size()]);
-        const double ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
-        total += ms;
-        best = std::min(best, ms);
-    }
-    t.ms_per_frame = total / t.frames;
-    t.ms_min = best;
-    t.fps = t.ms_per_frame > 0 ? 1000.0 / t.ms_per_frame : 0;
-    return t;
+    return time_frames(frames, [&](int i) { one(cameras[size_t(i) % cameras.size()]); });
 }
 
 /// One named training configuration of a comparison bench: --set assignments on top of the preset.

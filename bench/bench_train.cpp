@@ -16,7 +16,6 @@
 
 #include "bench_common.h"
 #include "langsvr/image.h"
-#include "langsvr/loss/metrics.h"
 #include "langsvr/render/rasterizer.h"
 #include "langsvr/render/rasterizer_cuda.h"
 #include "langsvr/render/scene_render.h"
@@ -76,21 +75,10 @@ RenderTiming time_gpu_frames(raster::CudaRasterizer& gpu, const std::vector<Came
                              uint32_t channels, int frames) {
     for (const Camera& c : cams) gpu.render_forward(c, s, channels);  // warm-up: buffers grow to the largest view
     gpu.synchronize();
-    RenderTiming t;
-    t.ms_min = 1e300;
-    double total = 0;
-    for (int f = 0; f < frames; ++f) {
-        const auto start = Clock::now();
+    return time_frames(frames, [&](int f) {
         gpu.render_forward(cams[size_t(f) % cams.size()], s, channels);
         gpu.synchronize();
-        const double ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
-        total += ms;
-        t.ms_min = std::min(t.ms_min, ms);
-    }
-    t.frames = frames;
-    t.ms_per_frame = total / frames;
-    t.fps = 1000.0 / t.ms_per_frame;
-    return t;
+    });
 }
 
 GpuRenderResults gpu_render_bench(const VoxelScene& scene, const std::vector<View>& eval_views, const std::vector<Camera>& cams,
@@ -113,23 +101,12 @@ GpuRenderResults gpu_render_bench(const VoxelScene& scene, const std::vector<Vie
     }
     gpu.upload(scene.grid, p);
     out.feature_dim = p.feature_dim;
-    if (!eval_views.empty()) {
-        const auto start = Clock::now();
-        for (const View& v : eval_views) {
-            gpu.render_forward(v.camera, s, raster::channel_rgb);
-            raster::RenderResult<float> r;
-            gpu.download(r);
-            ImageF img(v.camera.width, v.camera.height, 3);
-            for (size_t i = 0; i < img.data.size(); ++i) img.data[i] = std::clamp(r.rgb[i], 0.0f, 1.0f);
-            const ImageF target = to_image_float(v.image);
-            out.eval.psnr += loss::psnr(img, target);
-            out.eval.ssim += loss::ssim(img, target);
-            out.eval.views += 1;
-        }
-        out.eval.psnr /= out.eval.views;
-        out.eval.ssim /= out.eval.views;
-        out.eval.seconds_per_view = std::chrono::duration<double>(Clock::now() - start).count() / out.eval.views;
-    }
+    out.eval = evaluate_renders(eval_views, [&](const Camera& camera) {
+        gpu.render_forward(camera, s, raster::channel_rgb);
+        raster::RenderResult<float> r;
+        gpu.download(r);
+        return rgb_image(camera.width, camera.height, r.rgb);
+    });
     std::vector<Camera> scaled;
     for (const Camera& c : cams) scaled.push_back(c.resized(int(std::lround(c.width * scale)), int(std::lround(c.height * scale))));
     out.width = scaled.front().width;

@@ -47,16 +47,14 @@ void Grid::assign(std::vector<uint64_t> new_paths, std::vector<uint8_t> new_leve
     std::vector<uint32_t> order(new_paths.size());
     std::iota(order.begin(), order.end(), 0u);
     // Prune and subdivide hand their voxels over in path order already: no sort needed then.
-    if (!std::is_sorted(new_paths.begin(), new_paths.end())) {
-        std::vector<uint64_t> keys = new_paths;
-        radix_sort_pairs(keys, order);
+    if (std::is_sorted(new_paths.begin(), new_paths.end())) {
+        levels = std::move(new_levels);
+    } else {
+        radix_sort_pairs(new_paths, order);
+        levels.resize(order.size());
+        for (size_t n = 0; n < order.size(); ++n) levels[n] = new_levels[order[n]];
     }
-    paths.resize(order.size());
-    levels.resize(order.size());
-    for (size_t n = 0; n < order.size(); ++n) {
-        paths[n] = new_paths[order[n]];
-        levels[n] = new_levels[order[n]];
-    }
+    paths = std::move(new_paths);
     if (order_out) *order_out = std::move(order);
     rebuild_corners();
 }

@@ -757,11 +757,15 @@ void Trainer::run(const TrainCallback& callback) {
 }
 
 EvalResult evaluate_views(const VoxelScene& scene, const std::vector<View>& views, const raster::RenderSettings& settings) {
+    return evaluate_renders(views, [&](const Camera& camera) { return render_rgb(scene, camera, settings); });
+}
+
+EvalResult evaluate_renders(const std::vector<View>& views, const std::function<ImageF(const Camera&)>& render) {
     EvalResult out;
     if (views.empty()) return out;
     const auto start = Clock::now();
     for (const View& v : views) {
-        const ImageF rendered = render_rgb(scene, v.camera, settings);
+        const ImageF rendered = render(v.camera);
         const ImageF target = to_image_float(v.image);
         out.psnr += loss::psnr(rendered, target);
         out.ssim += loss::ssim(rendered, target);

@@ -4,6 +4,8 @@
 /// into rasterizer inputs.
 #pragma once
 
+#include <vector>
+
 #include "langsvr/grid/voxel_scene.h"
 #include "langsvr/image.h"
 #include "langsvr/render/rasterizer.h"
@@ -21,5 +23,9 @@ raster::RenderSettings render_settings_for(const VoxelScene& scene);
 
 /// Renders an RGB image of a scene (float [0,1], clamped) with the given settings.
 ImageF render_rgb(const VoxelScene& scene, const Camera& camera, const raster::RenderSettings& settings);
+
+/// The image of a rendered RGB channel ([H, W, 3], as RenderResult::rgb), clamped to [0,1]: what
+/// render_rgb returns, for renders made otherwise (e.g. on the GPU).
+ImageF rgb_image(int width, int height, const std::vector<float>& rgb);
 
 }  // namespace langsvr

@@ -301,5 +301,7 @@ struct EvalResult {
     double seconds_per_view = 0;
 };
 EvalResult evaluate_views(const VoxelScene& scene, const std::vector<View>& views, const raster::RenderSettings& settings);
+/// The same metrics for images made by `render` (a view's camera -> RGB in [0,1]), e.g. GPU renders.
+EvalResult evaluate_renders(const std::vector<View>& views, const std::function<ImageF(const Camera&)>& render);
 
 }  // namespace langsvr
