@@ -52,7 +52,7 @@ DevSettings to_device(const RenderSettings& s) {
     d.density_scale = float(s.density_scale);
     d.min_alpha = float(s.min_alpha);
     d.max_alpha = float(s.max_alpha);
-    d.early_stop = float(s.early_stop_transmittance);
+    d.early_stop = float(stop_transmittance(s));
     d.near_plane = s.near_plane;
     d.use_background = s.use_background ? 1 : 0;
     for (int c = 0; c < 3; ++c) d.background[c] = s.background[size_t(c)];
@@ -180,7 +180,8 @@ struct CudaRasterizer::Impl {
     RenderSettings settings;
     uint32_t channels = 0;
     int W = 0, H = 0, tiles_x = 0, tiles_y = 0;
-    size_t entries = 0, hits = 0;
+    size_t entries = 0;
+    bool backward_ran = false;  // since the last forward pass: hit_count holds its hits
     int sorted = 0;  // which of keys/values[2] holds the sorted list
     DeviceBuffer<int4> rect;
     DeviceBuffer<uint8_t> octants, rgb_active;
@@ -192,13 +193,14 @@ struct CudaRasterizer::Impl {
     DeviceBuffer<uint32_t> tile_offsets;
     DeviceBuffer<float> out_rgb, out_depth, out_median, out_normal, out_feature, out_conf, out_trans;
     DeviceBuffer<int> max_weight;
-    DeviceBuffer<uint64_t> pixel_hits, hit_end;
+    // per pixel, for the backward pass
+    DeviceBuffer<uint32_t> pixel_hits, pixel_last;
+    DeviceBuffer<float> pixel_last_trans;
+    DeviceBuffer<float2> pixel_dist;
 
     // backward
-    DeviceBuffer<uint32_t> hit_pos;
-    DeviceBuffer<float> hit_trans;
-    DeviceBuffer<float2> hit_prefix, pixel_dist;
     DeviceBuffer<float> acc_corner, acc_rgb, acc_normal;
+    DeviceBuffer<unsigned long long> hit_count;
     DeviceBuffer<float> dl_rgb, dl_depth, dl_normal, dl_feature, dl_conf, dl_trans, dl_target;
     DeviceBuffer<int> error_flag;
 
@@ -391,7 +393,7 @@ void CudaRasterizer::Impl::forward(const Camera& cam, const RenderSettings& s, u
     camera = cam;
     settings = s;
     channels = ch;
-    hits = 0;
+    backward_ran = false;
     const DevCamera dc = to_device(cam);
     const DevSettings ds = to_device(s);
     const DevScene scene = scene_view();
@@ -451,6 +453,10 @@ void CudaRasterizer::Impl::forward(const Camera& cam, const RenderSettings& s, u
     out_conf.resize((ch & channel_confidence) ? np : 0);
     out_trans.resize(np);
     pixel_hits.resize(np);
+    pixel_last.resize(np);
+    pixel_last_trans.resize(np);
+    const bool dist = s.lambda_distortion > 0;  // the backward pass's distortion needs per-pixel totals
+    pixel_dist.resize(dist ? np : 0);
     max_weight.resize(s.track_max_weight ? N : 0);
     max_weight.zero(stream);
 
@@ -461,7 +467,6 @@ void CudaRasterizer::Impl::forward(const Camera& cam, const RenderSettings& s, u
     a.frame = frame_view();
     a.channels = ch;
     a.feature_dim = kr;
-    a.record = 0;
     a.rgb = out_rgb.empty() ? nullptr : out_rgb.data();
     a.depth = out_depth.empty() ? nullptr : out_depth.data();
     a.median_depth = out_median.empty() ? nullptr : out_median.data();
@@ -470,6 +475,10 @@ void CudaRasterizer::Impl::forward(const Camera& cam, const RenderSettings& s, u
     a.confidence = out_conf.empty() ? nullptr : out_conf.data();
     a.transmittance = out_trans.data();
     a.pixel_hits = pixel_hits.data();
+    a.pixel_last = pixel_last.data();
+    a.pixel_last_trans = pixel_last_trans.data();
+    a.pixel_dist_total = dist ? pixel_dist.data() : nullptr;
+    a.dist_unit = float(s.distortion_unit);
     a.max_weight_bits = (s.track_max_weight && N > 0) ? max_weight.data() : nullptr;
     launch_forward(a, tiles(), stream);
     timer.mark("forward: tile walk", stream);
@@ -556,40 +565,16 @@ void CudaRasterizer::Impl::backward(const RenderSettings& s, const OutputGradien
     const float concentrate = dl.target_rgb ? float(s.lambda_color_concentration / (double(W) * H)) : 0.f;
     const bool dist = dist_scale > 0.f, has_target = concentrate > 0.f && g_rgb;
 
-    // Hit offsets per pixel from the forward pass's counts.
+    if (dist && (settings.lambda_distortion <= 0 || settings.distortion_unit != s.distortion_unit))
+        throw Error(Status::invalid_argument,
+                    "render_backward (CUDA): settings.lambda_distortion / distortion_unit differ from the forward pass; "
+                    "the forward pass sums the distortion's per-pixel totals, so use its settings");
     timer.begin(stream);
-    hit_end.resize(np);
-    const size_t scan_bytes = inclusive_sum_temp_bytes(int(np));
-    inclusive_sum(temp_storage(scan_bytes), scan_bytes, pixel_hits.data(), hit_end.data(), int(np), stream);
-    timer.mark("backward: hit offsets", stream);
-    const uint64_t total = read_back(hit_end.data() + (np - 1));
-    timer.mark("backward: hit-count read-back (host round trip)", stream);
-    hits = size_t(total);
-    if (total == 0) return;  // nothing contributes: every gradient is zero
-
-    // Record pass: the same walk as the forward pass, storing each hit's position and T.
-    hit_pos.resize(hits);
-    hit_trans.resize(hits);
-    hit_prefix.resize(dist ? hits : 0);
-    pixel_dist.resize(dist ? np : 0);
+    hit_count.resize(1);
+    hit_count.zero(stream);
     error_flag.resize(1);
     error_flag.zero(stream);
-    ForwardArgs r;
-    r.scene = scene_view();
-    r.cam = to_device(camera);
-    r.set = to_device(settings);
-    r.frame = frame_view();
-    r.channels = ch;
-    r.record = 1;
-    r.hit_end = hit_end.data();
-    r.hit_pos = hit_pos.data();
-    r.hit_trans = hit_trans.data();
-    r.hit_prefix = dist ? hit_prefix.data() : nullptr;
-    r.pixel_dist_total = dist ? pixel_dist.data() : nullptr;
-    r.dist_unit = float(s.distortion_unit);
-    r.error_flag = error_flag.data();
-    launch_forward(r, tiles(), stream);
-    timer.mark("backward: record walk", stream);
+    backward_ran = true;
 
     // Accumulators of this call.
     const bool want_density = (groups & raster::grad_density) != 0, want_sh = (groups & raster::grad_sh) && g_rgb;
@@ -601,10 +586,10 @@ void CudaRasterizer::Impl::backward(const RenderSettings& s, const OutputGradien
     acc_rgb.zero(stream);
 
     BackwardArgs b;
-    b.scene = r.scene;
-    b.cam = r.cam;
-    b.set = r.set;
-    b.frame = r.frame;
+    b.scene = scene_view();
+    b.cam = to_device(camera);
+    b.set = to_device(settings);
+    b.frame = frame_view();
     b.g_rgb = g_rgb ? dl.rgb : nullptr;
     b.g_depth = g_depth ? dl.depth : nullptr;
     b.g_normal = g_normal ? dl.normal : nullptr;
@@ -616,10 +601,9 @@ void CudaRasterizer::Impl::backward(const RenderSettings& s, const OutputGradien
     b.dist_scale = dist ? dist_scale : 0.f;
     b.dist_unit = float(s.distortion_unit);
     b.language_geometry = s.language_moves_geometry ? 1 : 0;
-    b.hit_end = hit_end.data();
-    b.hit_pos = hit_pos.data();
-    b.hit_trans = hit_trans.data();
-    b.hit_prefix = dist ? hit_prefix.data() : nullptr;
+    b.pixel_hits = pixel_hits.data();
+    b.pixel_last = pixel_last.data();
+    b.pixel_last_trans = pixel_last_trans.data();
     b.pixel_dist_total = dist ? pixel_dist.data() : nullptr;
     b.acc_corner = acc_corner.empty() ? nullptr : acc_corner.data();
     b.acc_rgb = acc_rgb.empty() ? nullptr : acc_rgb.data();
@@ -627,13 +611,15 @@ void CudaRasterizer::Impl::backward(const RenderSettings& s, const OutputGradien
     b.grad_feature = (groups & raster::grad_feature) && g_feat ? grad_feature.data() : nullptr;
     b.grad_conf = (groups & raster::grad_confidence) && g_conf ? grad_conf.data() : nullptr;
     b.grad_priority = (groups & raster::grad_priority) ? grad_priority.data() : nullptr;
+    b.hit_count = hit_count.data();
+    b.error_flag = error_flag.data();
     launch_backward(b, tiles(), stream);
     timer.mark("backward: tile walk", stream);
 
     if (b.acc_corner || b.acc_rgb) {
         ChainArgs c;
-        c.scene = r.scene;
-        c.cam = r.cam;
+        c.scene = b.scene;
+        c.cam = b.cam;
         c.sh_degree = settings.sh_degree;
         c.rect = rect.data();
         c.rgb_active = rgb_active.empty() || s.color_clamp_straight_through ? nullptr : rgb_active.data();
@@ -646,7 +632,7 @@ void CudaRasterizer::Impl::backward(const RenderSettings& s, const OutputGradien
         timer.mark("backward: chain to corners and SH", stream);
     }
     if (read_back(error_flag.data()) != 0)
-        throw Error(Status::internal, "render_backward (CUDA): the record pass found other hits than the forward pass "
+        throw Error(Status::internal, "render_backward (CUDA): the backward pass found other hits than the forward pass "
                                       "(the scene or its parameters changed between render_forward and render_backward?)");
 }
 
@@ -751,7 +737,7 @@ CudaFrameStats CudaRasterizer::stats() const {
     s.height = m->H;
     s.tiles = m->tiles();
     s.entries = m->entries;
-    s.hits = m->hits;
+    s.hits = m->backward_ran ? size_t(m->read_back(m->hit_count.data())) : 0;
     return s;
 }
 

@@ -245,12 +245,36 @@ __device__ __forceinline__ bool in_rect(uint32_t r, int lx, int ly) {
     return lx >= int(r & 0xffu) && lx <= int((r >> 8) & 0xffu) && ly >= int((r >> 16) & 0xffu) && ly <= int(r >> 24);
 }
 
-/// Forward (render or record mode), one block per tile, one thread per pixel. Per pixel it is
-/// walk_tile of the CPU: the tile's sorted entries of the pixel's octant whose rectangle covers
-/// the pixel, in list order, until T < early_stop.
+/// Whether batch slot j is a hit of this pixel, as walk_tile decides it (octant, rectangle, a
+/// non-empty segment past the near plane, alpha >= min_alpha), with the segment [a, b], optical
+/// depth and alpha; dI_dg (or null) receives the optical depth's corner gradient. The forward
+/// and backward kernels both call it, so they see exactly the same hits.
+__device__ __forceinline__ bool entry_hit(const BatchShared& sb, int j, const PixelRay& ray, int lx, int ly,
+                                          const DevSettings& set, float& a, float& b, float& optical, float& alpha,
+                                          float* dI_dg) {
+    if ((sb.entry[j] >> 29) != ray.octant) return false;
+    if (!in_rect(sb.rect[j], lx, ly)) return false;
+    const float4 gm = sb.geom[j];
+    const Vec3f lo{gm.x, gm.y, gm.z};
+    const float size = gm.w;
+    const Vec3f hi = lo + Vec3f{size, size, size};
+    if (!ray_box(ray.origin, ray.inv_dir, lo, hi, a, b)) return false;
+    a = a < ray.t_min ? ray.t_min : a;
+    if (!(b > a)) return false;
+    float g[8];
+    for (int c = 0; c < 8; ++c) g[c] = sb.g[c][j];
+    optical = voxel_optical_depth(ray.origin, ray.dir, a, b, lo, size, g, set.samples, set.density_scale, dI_dg);
+    const float opaque = 1.f - expf(-optical);
+    alpha = opaque < set.max_alpha ? opaque : set.max_alpha;
+    return !(alpha < set.min_alpha);
+}
+
+/// Forward, one block per tile, one thread per pixel. Per pixel it is walk_tile of the CPU: the
+/// tile's sorted entries of the pixel's octant whose rectangle covers the pixel, in list order,
+/// until T < stop_transmittance.
 __global__ void __launch_bounds__(kB) forward_kernel(const ForwardArgs A) {
     __shared__ BatchShared sb;
-    extern __shared__ float s_feat[];  // render mode with features: [k][kB] accumulators
+    extern __shared__ float s_feat[];  // with features: [k][kB] accumulators
 
     const int tid = int(threadIdx.x);
     const int tile = int(blockIdx.x);
@@ -261,27 +285,23 @@ __global__ void __launch_bounds__(kB) forward_kernel(const ForwardArgs A) {
     const size_t pix = inside ? size_t(py) * size_t(A.cam.width) + size_t(px) : 0;
     const PixelRay ray = make_ray(A.cam, inside ? px : 0, inside ? py : 0, A.set.near_plane);
 
-    const bool record = A.record != 0;
-    const bool c_rgb = !record && (A.channels & channel_rgb);
-    const bool c_depth = !record && (A.channels & channel_depth);
-    const bool c_median = !record && (A.channels & channel_median_depth);
-    const bool c_normal = !record && (A.channels & channel_normal);
-    const bool c_conf = !record && (A.channels & channel_confidence);
-    const int k = record ? 0 : A.feature_dim;
+    const bool c_rgb = (A.channels & channel_rgb) != 0;
+    const bool c_depth = (A.channels & channel_depth) != 0;
+    const bool c_median = (A.channels & channel_median_depth) != 0;
+    const bool c_normal = (A.channels & channel_normal) != 0;
+    const bool c_conf = (A.channels & channel_confidence) != 0;
+    const bool c_dist = A.pixel_dist_total != nullptr;
+    const int k = A.feature_dim;
     const float unit = A.dist_unit;
     float* my_feat = s_feat + tid;
     for (int c = 0; c < k; ++c) my_feat[c * kB] = 0.f;
 
     float T = 1.f;
     bool done = !inside;
-    uint32_t nhits = 0;
+    uint32_t nhits = 0, last = kNoHit;
+    float last_trans = 0.f;
     float acc_rgb[3] = {0.f, 0.f, 0.f}, acc_n[3] = {0.f, 0.f, 0.f}, acc_depth = 0.f, acc_conf = 0.f, median = 0.f;
-    uint64_t rec = 0, rec_end = 0;
     float w_sum = 0.f, wm_sum = 0.f;
-    if (record && inside) {
-        rec = pix ? A.hit_end[pix - 1] : 0;
-        rec_end = A.hit_end[pix];
-    }
 
     const uint32_t begin = A.frame.tile_offsets[tile], end = A.frame.tile_offsets[tile + 1];
     for (uint32_t base = begin; base < end; base += kB) {
@@ -291,63 +311,35 @@ __global__ void __launch_bounds__(kB) forward_kernel(const ForwardArgs A) {
         __syncthreads();
         const int n = int(min(end - base, uint32_t(kB)));
         for (int j = 0; j < n && !done; ++j) {
-            const uint32_t e = sb.entry[j];
-            if ((e >> 29) != ray.octant) continue;
-            if (!in_rect(sb.rect[j], lx, ly)) continue;
-            const float4 gm = sb.geom[j];
-            const Vec3f lo{gm.x, gm.y, gm.z};
-            const float size = gm.w;
-            const Vec3f hi = lo + Vec3f{size, size, size};
-            float a, b;
-            if (!ray_box(ray.origin, ray.inv_dir, lo, hi, a, b)) continue;
-            a = a < ray.t_min ? ray.t_min : a;
-            if (!(b > a)) continue;
-            float g[8];
-            for (int c = 0; c < 8; ++c) g[c] = sb.g[c][j];
-            const float optical = voxel_optical_depth(ray.origin, ray.dir, a, b, lo, size, g, A.set.samples,
-                                                      A.set.density_scale, (float*)nullptr);
-            const float opaque = 1.f - expf(-optical);
-            const float alpha = opaque < A.set.max_alpha ? opaque : A.set.max_alpha;
-            if (alpha < A.set.min_alpha) continue;
+            float a, b, optical, alpha;
+            if (!entry_hit(sb, j, ray, lx, ly, A.set, a, b, optical, alpha, (float*)nullptr)) continue;
             const float w = T * alpha;
-            const uint32_t v = e & kVoxelMask;
-            if (record) {
-                if (rec < rec_end) {
-                    A.hit_pos[rec] = base + uint32_t(j);
-                    A.hit_trans[rec] = T;
-                    if (A.hit_prefix) A.hit_prefix[rec] = make_float2(w_sum, wm_sum);
-                }
-                ++rec;
-                if (A.hit_prefix) {
-                    const float m = 0.5f * (distortion_distance_f(a, unit) + distortion_distance_f(b, unit));
-                    w_sum += w;
-                    wm_sum += w * m;
-                }
-            } else {
-                if (c_rgb)
-                    for (int c = 0; c < 3; ++c) acc_rgb[c] += w * sb.rgb[c][j];
-                if (c_depth) acc_depth += w * 0.5f * (a + b) * ray.z_scale;
-                if (c_median && T > 0.5f && T * (1.f - alpha) <= 0.5f) median = 0.5f * (a + b) * ray.z_scale;
-                if (c_normal)
-                    for (int c = 0; c < 3; ++c) acc_n[c] += w * sb.nrm[c][j];
-                if (k) {
-                    const float* f = A.scene.feature + size_t(v) * size_t(k);
-                    for (int c = 0; c < k; ++c) my_feat[c * kB] += w * f[c];
-                }
-                if (c_conf) acc_conf += w * sb.conf[j];
-                if (A.max_weight_bits) atomicMax(A.max_weight_bits + v, __float_as_int(w));
-                ++nhits;
+            const uint32_t v = sb.entry[j] & kVoxelMask;
+            if (c_rgb)
+                for (int c = 0; c < 3; ++c) acc_rgb[c] += w * sb.rgb[c][j];
+            if (c_depth) acc_depth += w * 0.5f * (a + b) * ray.z_scale;
+            if (c_median && T > 0.5f && T * (1.f - alpha) <= 0.5f) median = 0.5f * (a + b) * ray.z_scale;
+            if (c_normal)
+                for (int c = 0; c < 3; ++c) acc_n[c] += w * sb.nrm[c][j];
+            if (k) {
+                const float* f = A.scene.feature + size_t(v) * size_t(k);
+                for (int c = 0; c < k; ++c) my_feat[c * kB] += w * f[c];
             }
+            if (c_conf) acc_conf += w * sb.conf[j];
+            if (c_dist) {
+                const float m = 0.5f * (distortion_distance_f(a, unit) + distortion_distance_f(b, unit));
+                w_sum += w;
+                wm_sum += w * m;
+            }
+            if (A.max_weight_bits) atomicMax(A.max_weight_bits + v, __float_as_int(w));
+            ++nhits;
+            last = base + uint32_t(j);
+            last_trans = T;
             T *= 1.f - alpha;
             if (T < A.set.early_stop) done = true;
         }
     }
     if (!inside) return;
-    if (record) {
-        if (rec != rec_end) atomicExch(A.error_flag, 1);
-        if (A.pixel_dist_total) A.pixel_dist_total[pix] = make_float2(w_sum, wm_sum);
-        return;
-    }
     A.transmittance[pix] = T;
     if (c_rgb)
         for (int c = 0; c < 3; ++c) A.rgb[pix * 3 + c] = acc_rgb[c] + (A.set.use_background ? T * A.set.background[c] : 0.f);
@@ -358,6 +350,9 @@ __global__ void __launch_bounds__(kB) forward_kernel(const ForwardArgs A) {
     for (int c = 0; c < k; ++c) A.feature[pix * size_t(k) + c] = my_feat[c * kB];
     if (c_conf) A.confidence[pix] = acc_conf;
     A.pixel_hits[pix] = nhits;
+    A.pixel_last[pix] = last;
+    A.pixel_last_trans[pix] = last_trans;
+    if (c_dist) A.pixel_dist_total[pix] = make_float2(w_sum, wm_sum);
 }
 
 /// Per-warp staging of one entry's per-pixel gradient terms (stride kB + 1: lane q reading row q
@@ -375,15 +370,18 @@ __device__ __forceinline__ float* scalar_target(const BackwardArgs& A, int q, ui
     return A.grad_conf ? A.grad_conf + v : nullptr;
 }
 
-/// Backward, one block per tile. The block walks the tile's list back to front in shared batches;
-/// each thread holds a cursor into its own recorded hits (list position and T in front, stored by
-/// the record pass) and processes an entry when the cursor points at it. The per-hit math is the
-/// CPU's reverse walk with exact suffix terms R, Q; the per-voxel sums are reduced over the warp
-/// (every lane hitting an entry hits the same voxel) and added with one atomic per quantity.
+/// Backward, one block per tile. The block walks the tile's list back to front in shared
+/// batches, from the last hit of any of its pixels; each thread tests every entry as the forward
+/// pass did (entry_hit) from its own last hit on, until it has seen as many hits as the forward
+/// pass counted. A hit's T comes from the one behind it, T_i = T_{i+1} / (1 - alpha_i), starting
+/// from the forward pass's T in front of the last hit; the per-hit math is then the CPU's reverse
+/// walk with exact suffix terms R, Q. The per-voxel sums are reduced over the warp (every lane
+/// hitting an entry hits the same voxel) and added with one atomic per quantity.
 __global__ void __launch_bounds__(kB) backward_kernel(const BackwardArgs A) {
     __shared__ BatchShared sb;
     __shared__ ReduceShared sr;
     __shared__ uint32_t s_top;
+    __shared__ unsigned long long s_hits;
     extern __shared__ float s_rfeat[];  // [k][kB] suffix terms of the features
 
     const int tid = int(threadIdx.x);
@@ -402,12 +400,15 @@ __global__ void __launch_bounds__(kB) backward_kernel(const BackwardArgs A) {
     const bool dist = A.dist_scale > 0.f;
     const float max_alpha = A.set.max_alpha;
 
-    int64_t h0 = 0, cur = -1;
+    // This pixel's hits: `remaining` of them at list positions <= last.
+    uint32_t remaining = 0, last = kNoHit;
+    float trans_behind = 0.f;  // T in front of the hit processed last (behind the next one)
     if (inside) {
-        h0 = pix ? int64_t(A.hit_end[pix - 1]) : 0;
-        cur = int64_t(A.hit_end[pix]) - 1;
+        remaining = A.pixel_hits[pix];
+        last = A.pixel_last[pix];
+        trans_behind = A.pixel_last_trans[pix];
     }
-    uint32_t cur_pos = cur >= h0 ? A.hit_pos[cur] : 0xffffffffu;
+    const uint32_t my_hits = remaining;
 
     float gr[3] = {0.f, 0.f, 0.f}, gn[3] = {0.f, 0.f, 0.f}, tgt[3] = {0.f, 0.f, 0.f};
     float gd = 0.f, gc = 0.f, gt = 0.f;
@@ -429,47 +430,44 @@ __global__ void __launch_bounds__(kB) backward_kernel(const BackwardArgs A) {
         for (int c = 0; c < 3; ++c) R_rgb[c] = A.set.background[c];
     float R_n[3] = {0.f, 0.f, 0.f};
     float R_depth = 0.f, R_conf = 0.f, R_dist = 0.f, Q = 1.f;
+    float w_behind = 0.f, wm_behind = 0.f;  // distortion: sum w and sum w m of the hits behind
     float* my_rf = s_rfeat + tid;
     if (g_feat)
         for (int c = 0; c < k; ++c) my_rf[c * kB] = 0.f;
 
-    if (tid == 0) s_top = 0;
+    if (tid == 0) {
+        s_top = 0;
+        s_hits = 0;
+    }
     __syncthreads();
-    if (cur >= h0) atomicMax(&s_top, cur_pos + 1);
+    if (remaining > 0) atomicMax(&s_top, last + 1);
     __syncthreads();
     const uint32_t begin = A.frame.tile_offsets[tile];
     uint32_t top = s_top;  // one past the last list position any pixel of the tile uses
     const int lane = tid & 31, wbase = tid & ~31;
 
     while (top > begin) {
-        if (__syncthreads_count(cur >= h0) == 0) break;
+        if (__syncthreads_count(remaining > 0) == 0) break;
         const uint32_t lo_i = top - begin > uint32_t(kB) ? top - uint32_t(kB) : begin;
         const int n = int(top - lo_i);
         if (tid < n) load_entry(sb, tid, A.frame.entries[lo_i + tid], A.scene, A.frame, tx0, ty0, g_rgb, g_normal, g_conf);
         __syncthreads();
         for (int j = n - 1; j >= 0; --j) {  // block-uniform: every lane reaches the warp votes
-            const bool hit = cur >= h0 && cur_pos == lo_i + uint32_t(j);
+            const uint32_t pos = lo_i + uint32_t(j);
+            float a = 0.f, b = 0.f, optical = 0.f, alpha = 0.f;
+            float dI_dg[8];
+            const bool hit = remaining > 0 && pos <= last &&
+                             entry_hit(sb, j, ray, lx, ly, A.set, a, b, optical, alpha, dI_dg);
             const uint32_t v = sb.entry[j] & kVoxelMask;
             float vals[kScalars];
             for (int q = 0; q < kScalars; ++q) vals[q] = 0.f;
             float w = 0.f;
             double prio = 0.0;
             if (hit) {
-                const float trans = A.hit_trans[cur];
-                const float4 gm = sb.geom[j];
-                const Vec3f lo{gm.x, gm.y, gm.z};
-                const float size = gm.w;
-                const Vec3f hi = lo + Vec3f{size, size, size};
-                float a, b;
-                ray_box(ray.origin, ray.inv_dir, lo, hi, a, b);
-                a = a < ray.t_min ? ray.t_min : a;
-                float g[8];
-                for (int c = 0; c < 8; ++c) g[c] = sb.g[c][j];
-                float dI_dg[8];
-                const float optical =
-                    voxel_optical_depth(ray.origin, ray.dir, a, b, lo, size, g, A.set.samples, A.set.density_scale, dI_dg);
-                const float opaque = 1.f - expf(-optical);
-                const float alpha = opaque < max_alpha ? opaque : max_alpha;
+                // T in front of this hit: stored for the last one, else the forward pass's
+                // T_{i+1} = T_i (1 - alpha_i) undone (T_{i+1} >= kMinTransmittance > 0 here).
+                const float trans = pos == last ? trans_behind : trans_behind / (1.f - alpha);
+                trans_behind = trans;
                 w = trans * alpha;
                 float dl = -gt * Q;  // dL/dalpha / T
                 if (g_rgb)
@@ -507,26 +505,28 @@ __global__ void __launch_bounds__(kB) backward_kernel(const BackwardArgs A) {
                     R_conf = alpha * cv + (1.f - alpha) * R_conf;
                 }
                 if (dist) {
-                    // distortion_weight_gradient of the CPU, from the record pass's prefix sums.
-                    const float2 pre = A.hit_prefix[cur];
+                    // distortion_weight_gradient of the CPU; the sums in front are the forward
+                    // pass's totals less those behind and this hit.
                     const float ca = distortion_distance_f(a, A.dist_unit), cb = distortion_distance_f(b, A.dist_unit);
                     const float m = 0.5f * (ca + cb);
-                    const float w_after = dist_total.x - pre.x - w, wm_after = dist_total.y - pre.y - w * m;
-                    const float dw = 2.f * (m * pre.x - pre.y + wm_after - m * w_after) + 2.f / 3.f * w * (cb - ca);
+                    const float w_front = dist_total.x - w_behind - w, wm_front = dist_total.y - wm_behind - w * m;
+                    const float dw = 2.f * (m * w_front - wm_front + wm_behind - m * w_behind) + 2.f / 3.f * w * (cb - ca);
                     const float gw = A.dist_scale * dw;
                     dl += gw - R_dist;
                     R_dist = alpha * gw + (1.f - alpha) * R_dist;
+                    w_behind += w;
+                    wm_behind += w * m;
                 }
                 Q = (1.f - alpha) * Q;
                 const float dL_dalpha = trans * dl;
                 prio = fabs(double(dL_dalpha * alpha));
                 // alpha = 1 - exp(-I) unless clamped at max_alpha.
-                if (A.acc_corner && !(opaque >= max_alpha)) {
-                    const float dL_dI = dL_dalpha * expf(-optical);
+                const float transmit = expf(-optical);
+                if (A.acc_corner && 1.f - transmit < max_alpha) {
+                    const float dL_dI = dL_dalpha * transmit;
                     for (int c = 0; c < 8; ++c) vals[c] = dL_dI * dI_dg[c];
                 }
-                --cur;
-                cur_pos = cur >= h0 ? A.hit_pos[cur] : 0xffffffffu;
+                --remaining;
             }
             const unsigned mask = __ballot_sync(0xffffffffu, hit);
             if (mask == 0) continue;
@@ -562,6 +562,12 @@ __global__ void __launch_bounds__(kB) backward_kernel(const BackwardArgs A) {
         }
         top = lo_i;
     }
+    // The forward pass's hits, all found, and the front one's T back at 1 (up to the rounding of
+    // the divisions): otherwise the scene changed between the passes.
+    if (inside && my_hits > 0 && (remaining != 0 || !(fabsf(trans_behind - 1.f) <= 1e-2f))) atomicExch(A.error_flag, 1);
+    if (my_hits > 0) atomicAdd(&s_hits, (unsigned long long)(my_hits - remaining));
+    __syncthreads();
+    if (tid == 0 && s_hits > 0) atomicAdd(A.hit_count, s_hits);
 }
 
 /// Per voxel: the summed normal gradient through the normalization into the corners, the corners
@@ -641,11 +647,11 @@ void launch_tile_offsets(const uint64_t* sorted_keys, uint32_t entries, int tile
 
 void launch_forward(const ForwardArgs& args, int tiles, cudaStream_t stream) {
     if (tiles <= 0) return;
-    const size_t dyn = args.record ? 0 : size_t(args.feature_dim) * kB * sizeof(float);
+    const size_t dyn = size_t(args.feature_dim) * kB * sizeof(float);
     prepare_dynamic_smem(reinterpret_cast<const void*>(&forward_kernel), "forward_kernel", dyn,
                          ("feature_dim " + std::to_string(args.feature_dim)).c_str());
     forward_kernel<<<unsigned(tiles), kB, dyn, stream>>>(args);
-    LANGSVR_CUDA_CHECK_LAUNCH(args.record ? "forward_kernel (record)" : "forward_kernel", stream);
+    LANGSVR_CUDA_CHECK_LAUNCH("forward_kernel", stream);
 }
 
 void launch_backward(const BackwardArgs& args, int tiles, cudaStream_t stream) {

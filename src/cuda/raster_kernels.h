@@ -59,8 +59,8 @@ struct DevFrame {
     const uint32_t* tile_offsets = nullptr;  ///< [tiles + 1]
 };
 
-/// The forward kernel: render mode composites the channels; record mode walks the same lists
-/// and stores every pixel's hits (list position, transmittance in front) for the backward pass.
+/// The forward kernel: composites the channels and leaves, per pixel, what the backward pass
+/// needs to walk the same hits back to front without a record of them.
 struct ForwardArgs {
     DevScene scene;
     DevCamera cam;
@@ -68,8 +68,6 @@ struct ForwardArgs {
     DevFrame frame;
     uint32_t channels = 0;
     int feature_dim = 0;  ///< k composited (0 unless channel_feature)
-    int record = 0;
-    // render mode
     float* rgb = nullptr;
     float* depth = nullptr;
     float* median_depth = nullptr;
@@ -77,19 +75,19 @@ struct ForwardArgs {
     float* feature = nullptr;
     float* confidence = nullptr;
     float* transmittance = nullptr;
-    uint64_t* pixel_hits = nullptr;  ///< [npix] hits per pixel
     int* max_weight_bits = nullptr;  ///< [N] float bits (w >= 0), or null
-    // record mode
-    const uint64_t* hit_end = nullptr;  ///< [npix] inclusive scan of pixel_hits
-    uint32_t* hit_pos = nullptr;        ///< [hits] index into entries
-    float* hit_trans = nullptr;         ///< [hits] transmittance in front of the hit
-    float2* hit_prefix = nullptr;       ///< [hits] (sum w, sum w m) in front, distortion only
-    float2* pixel_dist_total = nullptr;  ///< [npix] (sum w, sum w m), distortion only
+    // for the backward pass
+    uint32_t* pixel_hits = nullptr;     ///< [npix] hits per pixel
+    uint32_t* pixel_last = nullptr;     ///< [npix] list position of the last hit (kNoHit: none)
+    float* pixel_last_trans = nullptr;  ///< [npix] T in front of the last hit
+    float2* pixel_dist_total = nullptr;  ///< [npix] (sum w, sum w m) over the hits, distortion only
     float dist_unit = 1;
-    int* error_flag = nullptr;          ///< set to 1 if a pixel's hit count differs
 };
 
-/// The backward kernel: per pixel, the recorded hits back to front with exact suffix terms.
+inline constexpr uint32_t kNoHit = 0xffffffffu;
+
+/// The backward kernel: per pixel, the forward pass's hits back to front with exact suffix terms;
+/// each hit's T is recovered from the one behind it.
 struct BackwardArgs {
     DevScene scene;
     DevCamera cam;
@@ -107,10 +105,10 @@ struct BackwardArgs {
     float dist_scale = 0;               ///< lambda_distortion / (W H); 0 = off
     float dist_unit = 1;
     int language_geometry = 1;
-    const uint64_t* hit_end = nullptr;
-    const uint32_t* hit_pos = nullptr;
-    const float* hit_trans = nullptr;
-    const float2* hit_prefix = nullptr;
+    // the forward pass's per-pixel results (ForwardArgs)
+    const uint32_t* pixel_hits = nullptr;
+    const uint32_t* pixel_last = nullptr;
+    const float* pixel_last_trans = nullptr;
     const float2* pixel_dist_total = nullptr;
     // per-voxel accumulators (zeroed per call) and parameter gradients; null = not wanted
     float* acc_corner = nullptr;   ///< [N*8]
@@ -119,6 +117,8 @@ struct BackwardArgs {
     float* grad_feature = nullptr;  ///< [N*k]
     float* grad_conf = nullptr;     ///< [N]
     double* grad_priority = nullptr;  ///< [N]
+    unsigned long long* hit_count = nullptr;  ///< [1] hits walked, summed over the pixels
+    int* error_flag = nullptr;  ///< set to 1 if a pixel's hits are not the forward pass's
 };
 
 /// Per voxel after the backward kernel: normal -> corners, corners -> grid points, colour -> SH.

@@ -145,7 +145,7 @@ template <class T, class OnHit>
 void walk_tile(const Grid& grid, const T* density, const BinnedVoxels& binned, size_t tile, TilePixels<T>& tp,
                const RenderSettings& s, OnHit&& on_hit) {
     const T scale = T(s.density_scale);
-    const T early_stop = T(s.early_stop_transmittance);
+    const T early_stop = T(stop_transmittance(s));
     size_t active = tp.rays.size();
     for (uint32_t i = binned.tile_offsets[tile]; i < binned.tile_offsets[tile + 1] && active > 0; ++i) {
         const uint32_t e = binned.entries[i];

@@ -55,7 +55,7 @@ struct RenderSettings {
     double near_plane = 0.02;                ///< camera-space z below which nothing is rendered
     double min_alpha = 1e-5;                 ///< voxels with smaller alpha are skipped
     double max_alpha = 0.99999;              ///< alpha is clamped here (keeps T > 0)
-    double early_stop_transmittance = 1e-4;  ///< a pixel stops once T falls below this
+    double early_stop_transmittance = 1e-4;  ///< a pixel stops once T falls below this (or below kMinTransmittance)
     bool use_background = false;             ///< add T * background to RGB
     std::array<float, 3> background{0, 0, 0};
     bool track_max_weight = false;           ///< record each voxel's max blending weight
@@ -81,6 +81,16 @@ struct RenderSettings {
     /// tests use false.
     bool color_clamp_straight_through = true;
 };
+
+/// A pixel always stops once T falls below this, whatever early_stop_transmittance says: every
+/// T in front of a hit stays a normal float, so the CUDA backward pass can recover each hit's T
+/// from the one behind it (T_i = T_{i+1} / (1 - alpha_i)). What lies behind adds below 1e-30.
+inline constexpr double kMinTransmittance = 1e-30;
+
+/// The transmittance below which a pixel stops: max(early_stop_transmittance, kMinTransmittance).
+inline double stop_transmittance(const RenderSettings& s) {
+    return s.early_stop_transmittance > kMinTransmittance ? s.early_stop_transmittance : kMinTransmittance;
+}
 
 /// The argument checks of a render call, shared by the CPU and CUDA rasterizers (inline, no fmt):
 /// Error(invalid_argument) for a bad camera (validate_camera), SH degree, sample count or near

@@ -510,6 +510,23 @@ TEST_CASE("cuda: invalid calls throw langsvr::Error") {
     RenderSettings other = s;
     other.density_scale = 3;
     LANGSVR_CHECK_ERROR_CONTAINS(gpu.render_backward(other, OutputGradients<float>{}), "density_scale");
+    other = s;
+    other.lambda_distortion = 1;  // the forward pass summed no distortion totals
+    LANGSVR_CHECK_ERROR_CONTAINS(gpu.render_backward(other, OutputGradients<float>{}), "lambda_distortion");
+    {
+        // Densities changed between the passes: the backward pass finds other hits, or other
+        // transmittances, than the forward pass did, and says so.
+        FloatParams denser = sc.fparams;
+        for (float& d : denser.density) d = d * 3.f + 1.f;
+        gpu.update_params(denser.view());
+        std::vector<float> ones(size_t(sc.camera.width) * sc.camera.height * 3, 1.f);
+        OutputGradients<float> dl;
+        dl.rgb = ones.data();
+        LANGSVR_CHECK_ERROR_CONTAINS(gpu.render_backward(s, dl), "other hits");
+        gpu.update_params(sc.fparams.view());
+        gpu.render_forward(sc.camera, s, channel_rgb);
+        gpu.render_backward(s, dl);  // the same parameters again: no error
+    }
     FloatParams wrong = sc.fparams;
     wrong.feature.assign(sc.grid.num_voxels() * 4, 0.f);
     wrong.feature_dim = 4;

@@ -5,6 +5,7 @@
 //   __ballot_sync/__syncwarp resolves when all 32 lanes of the warp wait there (an exited lane or a
 //                          lane waiting at another barrier is reported as divergence).
 // Deadlock (no barrier can resolve) aborts with the state of every thread.
+#include <chrono>
 #include <ucontext.h>
 
 #include <cstdio>
@@ -168,6 +169,32 @@ cudaError_t cudaStreamCreateWithFlags(cudaStream_t* s, unsigned) {
 cudaError_t cudaStreamDestroy(cudaStream_t) { return cudaSuccess; }
 cudaError_t cudaStreamSynchronize(cudaStream_t) { return cudaSuccess; }
 cudaError_t cudaDeviceSynchronize() { return cudaSuccess; }
+
+struct emu_event {
+    std::chrono::steady_clock::time_point at;
+};
+cudaError_t cudaEventCreate(cudaEvent_t* e) {
+    *e = new emu_event{};
+    return cudaSuccess;
+}
+cudaError_t cudaEventDestroy(cudaEvent_t e) {
+    delete e;
+    return cudaSuccess;
+}
+cudaError_t cudaEventRecord(cudaEvent_t e, cudaStream_t) {
+    e->at = std::chrono::steady_clock::now();
+    return cudaSuccess;
+}
+cudaError_t cudaEventSynchronize(cudaEvent_t) { return cudaSuccess; }
+cudaError_t cudaEventElapsedTime(float* ms, cudaEvent_t start, cudaEvent_t end) {
+    *ms = std::chrono::duration<float, std::milli>(end->at - start->at).count();
+    return cudaSuccess;
+}
+cudaError_t cudaMemGetInfo(size_t* free_bytes, size_t* total_bytes) {
+    *total_bytes = size_t(1) << 30;  // cudaGetDeviceProperties' totalGlobalMem
+    *free_bytes = *total_bytes;
+    return cudaSuccess;
+}
 cudaError_t cudaGetDeviceProperties(cudaDeviceProp* p, int) {
     std::memset(p, 0, sizeof *p);
     std::strcpy(p->name, "emulated CUDA device (CPU fibers)");

@@ -33,7 +33,9 @@ compile "$out/raster_kernels.cpp" "$out/raster_kernels.o" &
 compile "$out/raster_cuda.cpp" "$out/raster_cuda.o"
 wait
 objs=("$out/raster_kernels.o" "$out/raster_cuda.o")
-for f in "$here/emu_runtime.cpp" "$here/emu_sort.cpp" "$root"/tests/unit/cuda/*.cpp "$root/tests/support/test_main.cpp" \
+# The rasterizer's tests only: the training and query kernels (training_kernels.cu,
+# train_step_cuda.cu, query_kernels.cu) are not transformed.
+for f in "$here/emu_runtime.cpp" "$here/emu_sort.cpp" "$root"/tests/unit/cuda/test_raster_cuda*.cpp "$root/tests/support/test_main.cpp" \
          "$root/tests/support/test_support.cpp"; do
     o="$out/$(basename "${f%.cpp}").o"
     compile "$f" "$o"

@@ -37,6 +37,7 @@ enum cudaError_t {
     cudaErrorUnsupportedPtxVersion = 222,
 };
 typedef struct emu_stream* cudaStream_t;
+typedef struct emu_event* cudaEvent_t;  ///< a host time point: emulated launches run synchronously
 enum cudaMemcpyKind { cudaMemcpyHostToDevice = 1, cudaMemcpyDeviceToHost = 2, cudaMemcpyDeviceToDevice = 3 };
 enum cudaDeviceAttr { cudaDevAttrMaxSharedMemoryPerBlockOptin = 97 };
 enum cudaFuncAttribute { cudaFuncAttributeMaxDynamicSharedMemorySize = 8 };
@@ -69,6 +70,12 @@ cudaError_t cudaRuntimeGetVersion(int* v);
 cudaError_t cudaDeviceGetAttribute(int* v, cudaDeviceAttr a, int d);
 cudaError_t cudaFuncGetAttributes(cudaFuncAttributes* a, const void* f);
 cudaError_t cudaFuncSetAttribute(const void* f, cudaFuncAttribute a, int v);
+cudaError_t cudaMemGetInfo(size_t* free_bytes, size_t* total_bytes);
+cudaError_t cudaEventCreate(cudaEvent_t* e);
+cudaError_t cudaEventDestroy(cudaEvent_t e);
+cudaError_t cudaEventRecord(cudaEvent_t e, cudaStream_t s = nullptr);
+cudaError_t cudaEventSynchronize(cudaEvent_t e);
+cudaError_t cudaEventElapsedTime(float* ms, cudaEvent_t start, cudaEvent_t end);
 
 // ---- device side ------------------------------------------------------------------------------------
 #define __global__
