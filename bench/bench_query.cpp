@@ -399,9 +399,18 @@ int run(int argc, char** argv) {
         const double upload_ms = std::chrono::duration<double, std::milli>(Clock::now() - upload_start).count();
         const query::SceneQueryResult g = gpu.query(emb, options);  // warm-up and the checked answer
         Stats gpu_query, gpu_device;
+        std::vector<StageTime> host_stages;  // summed over the repeats
         for (int rep = 0; rep < repeats; ++rep) {
             timed(gpu_query, [&] { sink += gpu.query(emb, options).instances.size(); });
             gpu_device.ms.push_back(gpu.last_device_ms());
+            for (const StageTime& st : gpu.last_host_stages()) add_stage_time(host_stages, st.stage, st.milliseconds);
+        }
+        nlohmann::json stages_json = nlohmann::json::array();
+        std::string stages_row;
+        for (const StageTime& st : host_stages) {
+            const double mean = st.milliseconds / double(std::max<size_t>(st.calls, 1));
+            stages_json.push_back({{"stage", st.stage}, {"mean_ms", mean}});
+            stages_row += fmt::format("{}{}: {:.2f}", stages_row.empty() ? "" : "; ", st.stage, mean);
         }
         double max_diff = 0;
         size_t mask_differs = 0;
@@ -419,6 +428,7 @@ int run(int argc, char** argv) {
                     {"upload_ms", upload_ms},
                     {"query_only", gpu_query.to_json()},
                     {"device_only", gpu_device.to_json()},
+                    {"host_stages_mean_ms", stages_json},
                     {"max_relevancy_difference_to_cpu", max_diff},
                     {"mask_voxels_differing", mask_differs},
                     {"same_instances", same_instances},
@@ -427,6 +437,7 @@ int run(int argc, char** argv) {
         gpu_rows = {{"GPU", raster::cuda_device_description()},
                     {"GPU query only (CudaSceneQuery)", fmt::format("{:.2f} ms median, {:.2f} ms min", gpu_query.median(), gpu_query.min())},
                     {"GPU device work alone", fmt::format("{:.2f} ms median", gpu_device.median())},
+                    {"GPU query parts, host (mean ms)", stages_row},
                     {"GPU upload (once)", fmt::format("{:.1f} ms", upload_ms)},
                     {"GPU target", fmt::format("<= {:.0f} ms: median {}", kGpuTargetMs, gpu_query.median() <= kGpuTargetMs ? "within" : "OVER")},
                     {"GPU vs CPU", fmt::format("relevancy max diff {:.1e}, {} mask voxels differ, instances {}", max_diff, mask_differs,

@@ -26,19 +26,42 @@ Vec3d Grid::point_position(size_t p) const {
     return scene_min() + Vec3d{x * s, y * s, z * s};
 }
 
-int64_t Grid::locate(Vec3d p) const {
-    if (paths.empty()) return -1;
-    const Vec3d local = (p - scene_min()) / extent;
-    if (!(local.x >= 0 && local.y >= 0 && local.z >= 0 && local.x <= 1 && local.y <= 1 && local.z <= 1)) return -1;
+namespace {
+
+/// The level-16 path of the finest cell containing p (local coordinates in [0, 1]^3), or false
+/// when p is outside the scene cube.
+bool finest_path(Vec3d local, uint64_t& target) {
+    if (!(local.x >= 0 && local.y >= 0 && local.z >= 0 && local.x <= 1 && local.y <= 1 && local.z <= 1)) return false;
     const double cells = double(1u << kMaxLevel);
     auto cell = [&](double u) { return uint32_t(std::min(cells - 1, std::floor(u * cells))); };
-    const uint64_t target = path_from_ijk(cell(local.x), cell(local.y), cell(local.z), kMaxLevel);
+    target = path_from_ijk(cell(local.x), cell(local.y), cell(local.z), kMaxLevel);
+    return true;
+}
+
+}  // namespace
+
+int64_t Grid::locate(Vec3d p) const {
+    uint64_t target;
+    if (paths.empty() || !finest_path((p - scene_min()) / extent, target)) return -1;
     // The containing leaf, if any, is the last one whose path is <= target.
     auto it = std::upper_bound(paths.begin(), paths.end(), target);
     if (it == paths.begin()) return -1;
     const size_t v = size_t(it - paths.begin()) - 1;
     const int shift = 3 * (kMaxLevel - levels[v]);
     return (target >> shift) == (paths[v] >> shift) ? int64_t(v) : -1;
+}
+
+int64_t Grid::locate_in(const std::vector<uint32_t>& subset, Vec3d p) const {
+    uint64_t target;
+    if (subset.empty() || !finest_path((p - scene_min()) / extent, target)) return -1;
+    // Leaves never overlap: no other leaf's path lies between the containing leaf's and target,
+    // so the last subset member <= target is that leaf whenever the subset holds it.
+    auto it = std::upper_bound(subset.begin(), subset.end(), target,
+                               [&](uint64_t t, uint32_t v) { return t < paths[v]; });
+    if (it == subset.begin()) return -1;
+    const uint32_t v = *(it - 1);
+    const int shift = 3 * (kMaxLevel - levels[v]);
+    return (target >> shift) == (paths[v] >> shift) ? int64_t(it - 1 - subset.begin()) : -1;
 }
 
 void Grid::assign(std::vector<uint64_t> new_paths, std::vector<uint8_t> new_levels, std::vector<uint32_t>* order_out) {

@@ -250,10 +250,6 @@ void add_instances(const Grid& grid, const std::vector<uint32_t>& masked, SceneQ
         while (parent[a] != a) a = parent[a] = parent[parent[a]];
         return a;
     };
-    auto position_of = [&](int64_t voxel) -> int64_t {  // masked is sorted
-        const auto it = std::lower_bound(masked.begin(), masked.end(), uint32_t(voxel));
-        return it != masked.end() && int64_t(*it) == voxel ? int64_t(it - masked.begin()) : -1;
-    };
     // The probes (26 point locations per masked voxel) run over the threads; each voxel records
     // the masked neighbours it found, and the unions then follow on one thread in voxel order.
     constexpr int kProbes = 26;
@@ -268,8 +264,10 @@ void add_instances(const Grid& grid, const std::vector<uint32_t>& masked, SceneQ
             for (int dy = -1; dy <= 1; ++dy)
                 for (int dz = -1; dz <= 1; ++dz) {
                     if (!dx && !dy && !dz) continue;
-                    const int64_t u = grid.locate(c + Vec3d{double(dx), double(dy), double(dz)} * reach);
-                    neighbour[i * kProbes + size_t(k++)] = u < 0 ? -1 : position_of(u);
+                    // Searching the masked voxels alone (sorted) finds the same leaf as
+                    // grid.locate, when it is masked, at a fraction of the cost.
+                    neighbour[i * kProbes + size_t(k++)] =
+                        grid.locate_in(masked, c + Vec3d{double(dx), double(dy), double(dz)} * reach);
                 }
     }, 64);
     for (size_t i = 0; i < m; ++i)

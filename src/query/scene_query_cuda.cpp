@@ -3,6 +3,8 @@
 
 #include <fmt/format.h>
 
+#include <chrono>
+
 #include "../cuda/query_kernels.h"
 #include "scene_query_internal.h"
 
@@ -11,6 +13,7 @@ namespace langsvr::query {
 struct CudaSceneQuery::Impl {
     const Scene* scene = nullptr;
     std::unique_ptr<gpu_detail::VoxelRelevancyGpu> gpu;
+    std::vector<StageTime> stages;  // of the last query
 };
 
 CudaSceneQuery::CudaSceneQuery(const Scene& scene, int device) : m(std::make_unique<Impl>()) {
@@ -40,6 +43,13 @@ SceneQueryResult CudaSceneQuery::query(const QueryEmbeddings& e, const SceneQuer
                     fmt::format("query embedding is {}-d, the scene's language space is {}-d", e.dim, lang.codec.input_dim));
     const size_t n = scene.voxels.num_voxels();
     const int k = lang.codec.latent_dim;
+    m->stages.clear();
+    auto t = std::chrono::steady_clock::now();
+    auto stage_done = [&](const char* name) {
+        const auto now = std::chrono::steady_clock::now();
+        add_stage_time(m->stages, name, std::chrono::duration<double, std::milli>(now - t).count());
+        t = now;
+    };
     m->gpu->reset();
     if (lang.codec.kind == "autoencoder") {
         std::vector<float> phrases(e.query);
@@ -53,13 +63,18 @@ SceneQueryResult CudaSceneQuery::query(const QueryEmbeddings& e, const SceneQuer
     SceneQueryResult r;
     r.voxel_relevancy.resize(n);
     std::vector<uint32_t> masked;
+    stage_done("queue the relevancy passes");
     m->gpu->finish({options.min_opacity, options.voxel_threshold, options.relative_threshold}, r.voxel_relevancy.data(), masked);
+    stage_done("mask, wait for the device, download");
     r.voxel_mask.assign(n, 0);
     for (uint32_t v : masked) r.voxel_mask[v] = 1;
+    stage_done("mask array");
     add_instances(scene.voxels.grid, masked, r);
+    stage_done("instances (host)");
     return r;
 }
 
 double CudaSceneQuery::last_device_ms() const { return m->gpu->last_device_ms(); }
+std::vector<StageTime> CudaSceneQuery::last_host_stages() const { return m->stages; }
 
 }  // namespace langsvr::query

@@ -38,6 +38,11 @@ public:
 
     /// Index of the leaf containing world point p, or -1 if p is outside every leaf.
     int64_t locate(Vec3d p) const;
+    /// locate() among a subset of the leaves, given as ascending voxel indices: the position in
+    /// `subset` of the leaf containing p if that leaf is in the subset, else -1. The leaf
+    /// containing p is the last one whose path is <= p's, so the search needs only the subset's
+    /// paths (a small subset stays in cache).
+    int64_t locate_in(const std::vector<uint32_t>& subset, Vec3d p) const;
 
     /// Replaces the leaves with (paths, levels) given in any order, then sorts them and rebuilds
     /// the corner tables. `order_out`, if given, receives for each new index its input index.

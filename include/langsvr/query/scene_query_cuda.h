@@ -15,8 +15,10 @@
 #pragma once
 
 #include <memory>
+#include <vector>
 
 #include "langsvr/query/scene_query.h"
+#include "langsvr/util/stage_time.h"
 
 namespace langsvr::query {
 
@@ -37,6 +39,9 @@ public:
     SceneQueryResult query(const QueryEmbeddings& embeddings, const SceneQueryOptions& options) const;
     /// Device milliseconds (relevancy passes and mask, by CUDA events) of the last query.
     double last_device_ms() const;
+    /// Host wall time of the last query's parts, in order (for benchmarks): queueing the
+    /// relevancy passes, waiting for the device and downloading, the mask array, the instances.
+    std::vector<StageTime> last_host_stages() const;
 
 private:
     struct Impl;

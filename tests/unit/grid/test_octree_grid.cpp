@@ -222,3 +222,49 @@ TEST_CASE("Grid::assign of shuffled mixed-level leaves: sorted paths and the ref
         wrong += h.corners[e] != uint32_t(std::lower_bound(unique_keys.begin(), unique_keys.end(), keys[e]) - unique_keys.begin());
     CHECK(wrong == 0);
 }
+
+TEST_CASE("Grid::locate_in finds what locate finds, among a subset of the leaves") {
+    std::mt19937_64 rng(std::random_device{}());
+    VoxelScene scene;
+    scene.grid = Grid::dense({0.2, -0.1, 0.3}, 2.0, 3);
+    reset_fields(scene, 0);
+    // Mixed levels with gaps: subdivide some voxels twice over, then prune some.
+    for (int round = 0; round < 2; ++round) {
+        std::vector<uint8_t> mask(scene.num_voxels());
+        for (auto& m : mask) m = rng() % 4 == 0;
+        subdivide_voxels(scene, mask);
+    }
+    std::vector<uint8_t> keep(scene.num_voxels());
+    for (auto& k : keep) k = rng() % 6 != 0;
+    prune_voxels(scene, keep);
+    const Grid& g = scene.grid;
+    for (int trial = 0; trial < 4; ++trial) {
+        std::vector<uint32_t> subset;  // ascending, as locate_in requires
+        const unsigned every = 1 + unsigned(rng() % 7);
+        for (uint32_t v = 0; v < g.num_voxels(); ++v)
+            if (rng() % every == 0) subset.push_back(v);
+        std::uniform_real_distribution<double> u(-1.2, 1.2);  // partly outside the scene cube
+        size_t found = 0;
+        for (int n = 0; n < 3000; ++n) {
+            // Random points, and points just outside random voxels (as the instance probes use).
+            Vec3d p{g.center.x + u(rng), g.center.y + u(rng), g.center.z + u(rng)};
+            if (n % 2) {
+                const size_t v = size_t(rng() % g.num_voxels());
+                p = g.voxel_center(v) + Vec3d{double(int(rng() % 3) - 1), double(int(rng() % 3) - 1), double(int(rng() % 3) - 1)} *
+                                            (0.5 * g.voxel_size(v) + 1e-6 * g.extent);
+            }
+            const int64_t leaf = g.locate(p);
+            int64_t expected = -1;
+            if (leaf >= 0) {
+                const auto it = std::lower_bound(subset.begin(), subset.end(), uint32_t(leaf));
+                if (it != subset.end() && int64_t(*it) == leaf) expected = int64_t(it - subset.begin());
+            }
+            const int64_t got = g.locate_in(subset, p);
+            INFO("trial ", trial, " point ", n);
+            REQUIRE(got == expected);
+            found += got >= 0;
+        }
+        CHECK(found > 0);
+    }
+    CHECK(g.locate_in({}, g.center) == -1);
+}
