@@ -54,92 +54,87 @@ namespace {
 /// whose row n comes from source row `source[n]`.
 std::vector<float> gather_rows(const std::vector<float>& src, size_t stride, const std::vector<uint32_t>& source) {
     std::vector<float> out(source.size() * stride);
-    for (size_t n = 0; n < source.size(); ++n)
+    parallel_for(source.size(), [&](size_t n, int) {
         std::copy_n(src.begin() + ptrdiff_t(source[n] * stride), stride, out.begin() + ptrdiff_t(n * stride));
+    }, 4096);
     return out;
 }
 
-/// The voxel list a structure change builds: per new voxel its path, level, the old voxel whose
-/// per-voxel values it takes, and its 8 corner densities.
-struct NewVoxels {
-    std::vector<uint64_t> paths;
-    std::vector<uint8_t> levels;
-    std::vector<uint32_t> source;
-    std::vector<float> corner_values;
-
-    void add(uint64_t path, uint8_t level, uint32_t from, const float* corners) {
-        paths.push_back(path);
-        levels.push_back(level);
-        source.push_back(from);
-        corner_values.insert(corner_values.end(), corners, corners + 8);
-    }
-};
-
-/// Rebuilds the grid from per-voxel lists and carries every field along; `source[i]` names the old
-/// voxel the i-th new voxel takes its per-voxel values from, `corner_values` its 8 densities.
-void rebuild_scene(VoxelScene& scene, NewVoxels nv) {
-    const std::vector<uint32_t>& source = nv.source;
-    const std::vector<float>& corner_values = nv.corner_values;
-    std::vector<uint32_t> order;
-    scene.grid.assign(std::move(nv.paths), std::move(nv.levels), &order);
-    std::vector<uint32_t> sorted_source(order.size());
-    std::vector<float> sorted_corners(order.size() * 8);
-    for (size_t n = 0; n < order.size(); ++n) {
-        sorted_source[n] = source[order[n]];
-        std::copy_n(corner_values.begin() + ptrdiff_t(order[n] * 8), 8, sorted_corners.begin() + ptrdiff_t(n * 8));
-    }
-    Fields& f = scene.fields;
-    f.sh = gather_rows(f.sh, kShCoefficients * 3, sorted_source);
-    f.feature = gather_rows(f.feature, size_t(f.feature_dim), sorted_source);
-    f.confidence = gather_rows(f.confidence, 1, sorted_source);
-    f.density = average_into_points(scene.grid, sorted_corners);
-}
-
-}  // namespace
-
-void subdivide_voxels(VoxelScene& scene, const std::vector<uint8_t>& mask) {
-    const Grid& g = scene.grid;
-    const size_t n = g.num_voxels();
-    if (mask.size() != n) throw Error(Status::internal, "subdivide: mask size differs from voxel count");
-    const std::vector<float> corner = gather_corner_density(g, scene.fields.density);
-    NewVoxels nv;
-    for (size_t v = 0; v < n; ++v) {
-        const float* gc = &corner[v * 8];
-        if (!mask[v] || g.levels[v] >= kMaxLevel) {
-            nv.add(g.paths[v], g.levels[v], uint32_t(v), gc);
-            continue;
-        }
-        const int child_level = g.levels[v] + 1;
-        for (uint32_t c = 0; c < 8; ++c) {
-            float child[8];
-            // Child corner (dx,dy,dz) sits at parent-local ((cx+dx)/2, ...): sample the parent's trilinear field.
+/// kChildCornerWeight[c][d][p]: the weight of parent corner p in the trilinear field at corner d
+/// of child c. Child corner (dx,dy,dz) sits at parent-local ((cx+dx)/2, (cy+dy)/2, (cz+dz)/2).
+struct ChildCornerWeights {
+    double w[8][8][8];
+    ChildCornerWeights() {
+        for (uint32_t c = 0; c < 8; ++c)
             for (uint32_t d = 0; d < 8; ++d) {
                 const double u[3] = {0.5 * (((c >> 2) & 1) + ((d >> 2) & 1)), 0.5 * (((c >> 1) & 1) + ((d >> 1) & 1)),
                                      0.5 * ((c & 1) + (d & 1))};
-                double value = 0;
-                for (uint32_t p = 0; p < 8; ++p) {
-                    const double w = (((p >> 2) & 1) ? u[0] : 1 - u[0]) * (((p >> 1) & 1) ? u[1] : 1 - u[1]) *
-                                     ((p & 1) ? u[2] : 1 - u[2]);
-                    value += w * gc[p];
-                }
-                child[d] = float(value);
+                for (uint32_t p = 0; p < 8; ++p)
+                    w[c][d][p] = (((p >> 2) & 1) ? u[0] : 1 - u[0]) * (((p >> 1) & 1) ? u[1] : 1 - u[1]) *
+                                 ((p & 1) ? u[2] : 1 - u[2]);
             }
-            nv.add(g.paths[v] | (uint64_t(c) << (3 * (kMaxLevel - child_level))), uint8_t(child_level), uint32_t(v), child);
-        }
     }
-    rebuild_scene(scene, std::move(nv));
-}
+};
+const ChildCornerWeights kChildCornerWeight;
 
-void prune_voxels(VoxelScene& scene, const std::vector<uint8_t>& keep) {
+}  // namespace
+
+void restructure_voxels(VoxelScene& scene, const std::vector<uint8_t>* keep, const std::vector<uint8_t>* split) {
     const Grid& g = scene.grid;
     const size_t n = g.num_voxels();
-    if (keep.size() != n) throw Error(Status::internal, "prune: mask size differs from voxel count");
-    const std::vector<float> corner = gather_corner_density(g, scene.fields.density);
-    NewVoxels nv;
-    for (size_t v = 0; v < n; ++v)
-        if (keep[v]) nv.add(g.paths[v], g.levels[v], uint32_t(v), &corner[v * 8]);
-    rebuild_scene(scene, std::move(nv));
+    if ((keep && keep->size() != n) || (split && split->size() != n))
+        throw Error(Status::internal, "restructure: mask size differs from voxel count");
+    // What each old voxel becomes: nothing, itself, or its 8 children (in path order, so the new
+    // list is sorted as the old one was).
+    auto outputs = [&](size_t v) -> uint32_t {
+        if (keep && !(*keep)[v]) return 0;
+        return split && (*split)[v] && g.levels[v] < kMaxLevel ? 8 : 1;
+    };
+    std::vector<uint32_t> first(n + 1, 0);
+    for (size_t v = 0; v < n; ++v) first[v + 1] = first[v] + outputs(v);
+    const size_t total = first[n];
+    std::vector<uint64_t> paths(total);
+    std::vector<uint8_t> levels(total);
+    std::vector<uint32_t> source(total);
+    std::vector<float> corner_values(total * 8);
+    parallel_for(n, [&](size_t v, int) {
+        const uint32_t count = first[v + 1] - first[v];
+        if (count == 0) return;
+        float gc[8];
+        for (int c = 0; c < 8; ++c) gc[c] = scene.fields.density[g.corners[v * 8 + size_t(c)]];
+        const size_t at = first[v];
+        if (count == 1) {
+            paths[at] = g.paths[v];
+            levels[at] = g.levels[v];
+            source[at] = uint32_t(v);
+            std::copy_n(gc, 8, &corner_values[at * 8]);
+            return;
+        }
+        const int child_level = g.levels[v] + 1;
+        for (uint32_t c = 0; c < 8; ++c) {
+            paths[at + c] = g.paths[v] | (uint64_t(c) << (3 * (kMaxLevel - child_level)));
+            levels[at + c] = uint8_t(child_level);
+            source[at + c] = uint32_t(v);
+            // The parent's trilinear field sampled at the child's corners.
+            for (uint32_t d = 0; d < 8; ++d) {
+                double value = 0;
+                for (uint32_t p = 0; p < 8; ++p) value += kChildCornerWeight.w[c][d][p] * gc[p];
+                corner_values[(at + c) * 8 + d] = float(value);
+            }
+        }
+    }, 4096);
+
+    scene.grid.assign(std::move(paths), std::move(levels));  // already in path order: no permutation
+    Fields& f = scene.fields;
+    f.sh = gather_rows(f.sh, kShCoefficients * 3, source);
+    f.feature = gather_rows(f.feature, size_t(f.feature_dim), source);
+    f.confidence = gather_rows(f.confidence, 1, source);
+    f.density = average_into_points(scene.grid, corner_values);
 }
+
+void subdivide_voxels(VoxelScene& scene, const std::vector<uint8_t>& mask) { restructure_voxels(scene, nullptr, &mask); }
+
+void prune_voxels(VoxelScene& scene, const std::vector<uint8_t>& keep) { restructure_voxels(scene, &keep, nullptr); }
 
 namespace {
 
@@ -147,9 +142,11 @@ namespace {
 /// seen by a camera when part of it is in front of the near plane and its projection overlaps
 /// the image; the bounding sphere keeps the test conservative.
 std::vector<float> footprint_of_cubes(const std::vector<Vec3d>& mins, const std::vector<double>& sizes,
-                                      const std::vector<Camera>& cameras, double near_plane) {
+                                      const std::vector<Camera>& cameras, double near_plane,
+                                      const std::vector<uint8_t>* only = nullptr) {
     std::vector<float> out(mins.size(), 0.0f);
     parallel_for(mins.size(), [&](size_t v, int) {
+        if (only && !(*only)[v]) return;
         const double s = sizes[v];
         const Vec3d c = mins[v] + Vec3d{s, s, s} * 0.5;
         const double radius = 0.8660254037844386 * s;
@@ -171,14 +168,17 @@ std::vector<float> footprint_of_cubes(const std::vector<Vec3d>& mins, const std:
 
 }  // namespace
 
-std::vector<float> max_screen_footprint(const Grid& grid, const std::vector<Camera>& cameras, double near_plane) {
+std::vector<float> max_screen_footprint(const Grid& grid, const std::vector<Camera>& cameras, double near_plane,
+                                        const std::vector<uint8_t>* only) {
+    if (only && only->size() != grid.num_voxels())
+        throw Error(Status::internal, "max_screen_footprint: mask size differs from voxel count");
     std::vector<Vec3d> mins(grid.num_voxels());
     std::vector<double> sizes(grid.num_voxels());
-    for (size_t v = 0; v < mins.size(); ++v) {
+    parallel_for(mins.size(), [&](size_t v, int) {
         mins[v] = grid.voxel_min(v);
         sizes[v] = grid.voxel_size(v);
-    }
-    return footprint_of_cubes(mins, sizes, cameras, near_plane);
+    }, 4096);
+    return footprint_of_cubes(mins, sizes, cameras, near_plane, only);
 }
 
 VoxelScene initialize_scene(const SceneBounds& bounds, const std::vector<Camera>& cameras, const GridInitOptions& options) {

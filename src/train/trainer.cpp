@@ -687,55 +687,59 @@ void Trainer::adapt_structure(TrainProgress* progress) {
     add_host_time("host: structure change: max weights", part_start);
     part_start = Clock::now();
 
+    // Which voxels to keep, and which of those to split; then one grid rebuild does both
+    // (restructure_voxels: the same as pruning, then subdividing the pruned grid).
+    std::vector<uint8_t> keep(before, 1);
+    size_t kept = before;
     if (it <= int(m_options.prune_until * total)) {
         const double span = std::max(1.0, m_options.prune_until * total - first);
         const double f = std::clamp((it - first) / span, 0.0, 1.0);
         const double thr = m_options.prune_threshold_start + f * (m_options.prune_threshold_end - m_options.prune_threshold_start);
-        std::vector<uint8_t> keep(before);
-        size_t kept = 0;
-        for (size_t v = 0; v < before; ++v) kept += keep[v] = max_w[v] >= thr;
-        if (kept == 0) {
+        size_t above = 0;
+        for (size_t v = 0; v < before; ++v) above += keep[v] = max_w[v] >= thr;
+        if (above == 0) {
             // Nothing has become opaque enough yet (very short runs): keep everything.
+            std::fill(keep.begin(), keep.end(), uint8_t(1));
             event += "pruning skipped (no voxel above the threshold yet)";
-        } else if (kept < before) {
-            std::vector<double> priority;
-            priority.reserve(kept);
-            for (size_t v = 0; v < before; ++v)
-                if (keep[v]) priority.push_back(m_state.priority[v]);
-            prune_voxels(m_scene, keep);
-            m_state.priority = std::move(priority);
+        } else if (above < before) {
+            kept = above;
             event += fmt::format("pruned {} voxels (max weight < {:.2g})", before - kept, thr);
         }
     }
-
-    add_host_time("host: structure change: prune", part_start);
+    add_host_time("host: structure change: prune mask", part_start);
     part_start = Clock::now();
-    const size_t n = m_scene.num_voxels();
-    if (it <= int(m_options.subdivide_until * total) && n < m_options.max_voxels) {
-        const std::vector<float> footprint = max_screen_footprint(m_scene.grid, m_train_cameras, stats.near_plane);
+
+    std::vector<uint8_t> split;
+    size_t splits = 0;
+    if (it <= int(m_options.subdivide_until * total) && kept < m_options.max_voxels) {
+        const std::vector<float> footprint = max_screen_footprint(m_scene.grid, m_train_cameras, stats.near_plane, &keep);
         std::vector<size_t> candidates;
-        for (size_t v = 0; v < n; ++v)
-            if (m_scene.grid.levels[v] < kMaxLevel && 0.5 * footprint[v] > m_options.subdivide_min_pixels) candidates.push_back(v);
+        for (size_t v = 0; v < before; ++v)
+            if (keep[v] && m_scene.grid.levels[v] < kMaxLevel && 0.5 * footprint[v] > m_options.subdivide_min_pixels)
+                candidates.push_back(v);
         const bool split_all = m_options.subdivide_all_first && it == first;
         if (!split_all) {
-            // Top subdivide_fraction of all voxels by priority, among the valid ones.
-            const size_t want = size_t(std::ceil(m_options.subdivide_fraction * double(n)));
+            // Top subdivide_fraction of the kept voxels by priority, among the valid ones.
+            const size_t want = size_t(std::ceil(m_options.subdivide_fraction * double(kept)));
             std::sort(candidates.begin(), candidates.end(),
                       [&](size_t a, size_t b) { return m_state.priority[a] > m_state.priority[b]; });
             size_t take = std::min(want, candidates.size());
             while (take > 0 && m_state.priority[candidates[take - 1]] <= 0) --take;
             candidates.resize(take);
         }
-        const size_t cap = (m_options.max_voxels - n) / 7;
+        const size_t cap = (m_options.max_voxels - kept) / 7;
         if (candidates.size() > cap) candidates.resize(cap);
         if (!candidates.empty()) {
-            std::vector<uint8_t> mask(n, 0);
-            for (size_t v : candidates) mask[v] = 1;
-            subdivide_voxels(m_scene, mask);
-            event += fmt::format("{}subdivided {} voxels", event.empty() ? "" : ", ", candidates.size());
+            split.assign(before, 0);
+            for (size_t v : candidates) split[v] = 1;
+            splits = candidates.size();
+            event += fmt::format("{}subdivided {} voxels", event.empty() ? "" : ", ", splits);
         }
     }
-    add_host_time("host: structure change: subdivide", part_start);
+    add_host_time("host: structure change: subdivide choice", part_start);
+    part_start = Clock::now();
+    if (kept < before || splits > 0) restructure_voxels(m_scene, kept < before ? &keep : nullptr, splits ? &split : nullptr);
+    add_host_time("host: structure change: grid rebuild", part_start);
     m_state.priority.assign(m_scene.num_voxels(), 0.0);
     // The parameter layout changed: restart Adam's moments (as SVRaster does).
     m_state.density.reset(0);

@@ -53,6 +53,12 @@ void subdivide_voxels(VoxelScene& scene, const std::vector<uint8_t>& mask);
 /// Keeps the voxels with keep[v] != 0 and drops the rest (with their corner points if unused).
 void prune_voxels(VoxelScene& scene, const std::vector<uint8_t>& keep);
 
+/// Both at once, with one grid rebuild: drops the voxels with (*keep)[v] == 0, then splits the
+/// kept ones with (*split)[v] != 0 as subdivide_voxels does; a null mask keeps, or splits, none.
+/// The result equals prune_voxels then subdivide_voxels (pruning leaves every kept point's
+/// density unchanged), bit for bit.
+void restructure_voxels(VoxelScene& scene, const std::vector<uint8_t>* keep, const std::vector<uint8_t>* split);
+
 /// Per-voxel corner densities [N*8] gathered from the shared points.
 std::vector<float> gather_corner_density(const Grid& grid, const std::vector<float>& point_density);
 /// Averages per-voxel corner values [N*8] into the grid's shared points [M].
@@ -73,7 +79,9 @@ VoxelScene initialize_scene(const SceneBounds& bounds, const std::vector<Camera>
 
 /// Largest screen footprint in pixels of each voxel over the cameras (0: seen by none), the
 /// quantity that drives visibility filtering, background refinement and subdivision limits.
-std::vector<float> max_screen_footprint(const Grid& grid, const std::vector<Camera>& cameras, double near_plane = 0.02);
+/// With `only`, voxels with (*only)[v] == 0 are skipped (0).
+std::vector<float> max_screen_footprint(const Grid& grid, const std::vector<Camera>& cameras, double near_plane = 0.02,
+                                        const std::vector<uint8_t>* only = nullptr);
 
 /// The 8-bit view-independent colour of voxel v, from its SH DC term:
 /// round(255 * clamp(0.5 + C0 * sh_dc, 0, 1)) per channel (NaN gives 0). Exports use it.

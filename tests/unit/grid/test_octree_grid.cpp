@@ -268,3 +268,52 @@ TEST_CASE("Grid::locate_in finds what locate finds, among a subset of the leaves
     }
     CHECK(g.locate_in({}, g.center) == -1);
 }
+
+TEST_CASE("restructure_voxels equals prune_voxels then subdivide_voxels, bit for bit") {
+    std::mt19937_64 rng(std::random_device{}());
+    VoxelScene scene;
+    scene.grid = Grid::dense({0, 0, 0}, 1.0, 3);
+    reset_fields(scene, 3);
+    std::uniform_real_distribution<float> u(-3, 3);
+    // Mixed levels first, so that hanging corners are averaged too.
+    std::vector<uint8_t> first(scene.num_voxels());
+    for (auto& m : first) m = rng() % 3 == 0;
+    subdivide_voxels(scene, first);
+    for (auto& d : scene.fields.density) d = u(rng);
+    for (auto& x : scene.fields.sh) x = u(rng);
+    for (auto& x : scene.fields.feature) x = u(rng);
+    for (auto& x : scene.fields.confidence) x = u(rng);
+    const size_t n = scene.num_voxels();
+    std::vector<uint8_t> keep(n), split(n);
+    for (size_t v = 0; v < n; ++v) {
+        keep[v] = rng() % 5 != 0;
+        split[v] = rng() % 4 == 0;
+    }
+    // Sequential reference: prune, then split the kept voxels that were chosen.
+    VoxelScene reference = scene;
+    prune_voxels(reference, keep);
+    std::vector<uint8_t> split_kept;
+    for (size_t v = 0; v < n; ++v)
+        if (keep[v]) split_kept.push_back(split[v]);
+    subdivide_voxels(reference, split_kept);
+
+    VoxelScene once = scene;
+    restructure_voxels(once, &keep, &split);
+    once.check_invariants();
+    CHECK(once.grid.paths == reference.grid.paths);
+    CHECK(once.grid.levels == reference.grid.levels);
+    CHECK(once.grid.corners == reference.grid.corners);
+    CHECK(once.grid.point_keys == reference.grid.point_keys);
+    CHECK(once.fields.density == reference.fields.density);
+    CHECK(once.fields.sh == reference.fields.sh);
+    CHECK(once.fields.feature == reference.fields.feature);
+    CHECK(once.fields.confidence == reference.fields.confidence);
+
+    // Null masks: keep all / split none.
+    VoxelScene same = scene;
+    restructure_voxels(same, nullptr, nullptr);
+    CHECK(same.grid.paths == scene.grid.paths);
+    CHECK(same.fields.density == scene.fields.density);
+    std::vector<uint8_t> wrong(n + 1, 1);
+    CHECK_THROWS_AS(restructure_voxels(same, &wrong, nullptr), Error);
+}

@@ -112,7 +112,8 @@ TEST_CASE("profiling: stage times count every iteration and structure change, an
     // The parts of a structure change add up to at most the whole.
     double parts = 0;
     for (const char* part : {"host: structure change: download from the GPU", "host: structure change: max weights",
-                             "host: structure change: prune", "host: structure change: subdivide"}) {
+                             "host: structure change: prune mask", "host: structure change: subdivide choice",
+                             "host: structure change: grid rebuild"}) {
         const StageTime t = find(part);
         CHECK(t.calls == 3);
         parts += t.milliseconds;
