@@ -63,7 +63,7 @@ VoxelRelevancyGpu::~VoxelRelevancyGpu() = default;
 void VoxelRelevancyGpu::reset() {}
 void VoxelRelevancyGpu::add_linear_level(int, const LinearProjectionView&) {}
 void VoxelRelevancyGpu::add_decoded_level(int, const float*, int) {}
-void VoxelRelevancyGpu::finish(const MaskRule&, float*, std::vector<uint32_t>&) {}
+const float* VoxelRelevancyGpu::finish(const MaskRule&, std::vector<uint32_t>&) { return nullptr; }
 double VoxelRelevancyGpu::last_device_ms() const { return 0; }
 
 }  // namespace langsvr::query::gpu_detail

@@ -271,13 +271,13 @@ void VoxelRelevancyGpu::add_decoded_level(int offset, const float* phrases, int 
     LANGSVR_CUDA_CHECK(cudaStreamSynchronize(m->stream));  // the caller's phrases stay valid until here
 }
 
-void VoxelRelevancyGpu::finish(const MaskRule& rule, float* relevancy, std::vector<uint32_t>& masked) {
+const float* VoxelRelevancyGpu::finish(const MaskRule& rule, std::vector<uint32_t>& masked) {
     m->activate();
     masked.clear();
     if (m->count == 0) {
         LANGSVR_CUDA_CHECK(cudaEventRecord(m->stop, m->stream));
         LANGSVR_CUDA_CHECK(cudaStreamSynchronize(m->stream));
-        return;
+        return m->pinned;
     }
     const unsigned init[2] = {0xffffffffu, 0u};
     m->range.upload(init, 2, m->stream);
@@ -296,9 +296,9 @@ void VoxelRelevancyGpu::finish(const MaskRule& rule, float* relevancy, std::vect
     LANGSVR_CUDA_CHECK(cudaStreamSynchronize(m->stream));
     masked.resize(n_masked);
     m->masked.download(masked.data(), n_masked, m->stream);
-    std::memcpy(relevancy, m->pinned, m->count * sizeof(float));
     LANGSVR_CUDA_CHECK(cudaStreamSynchronize(m->stream));
     std::sort(masked.begin(), masked.end());  // appended in any order
+    return m->pinned;
 }
 
 double VoxelRelevancyGpu::last_device_ms() const {

@@ -51,9 +51,9 @@ public:
     /// `phrases` unit phrase embeddings (host, [phrases, output width]; phrase 0 the query), max-ed in.
     void add_decoded_level(int offset, const float* phrases, int num_phrases);
     /// The mask of query_scene (opacity, absolute and relative thresholds) and its voxels:
-    /// downloads the relevancy into `relevancy` [count] and the masked voxels, ascending, into
-    /// `masked`. Synchronizes.
-    void finish(const MaskRule& rule, float* relevancy, std::vector<uint32_t>& masked);
+    /// downloads the masked voxels, ascending, into `masked`, and returns the relevancy [count]
+    /// in pinned host memory, valid until the next reset(). Synchronizes.
+    const float* finish(const MaskRule& rule, std::vector<uint32_t>& masked);
     /// Milliseconds from reset() to the end of finish()'s device work for the last query, by
     /// events: the relevancy passes and the mask, and the small uploads between them (0 before
     /// the first query).

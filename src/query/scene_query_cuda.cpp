@@ -61,16 +61,15 @@ SceneQueryResult CudaSceneQuery::query(const QueryEmbeddings& e, const SceneQuer
         for (size_t li = 0; li < lang.levels.size(); ++li) m->gpu->add_linear_level(int(li) * k, view);
     }
     SceneQueryResult r;
-    r.voxel_relevancy.resize(n);
     std::vector<uint32_t> masked;
     stage_done("queue the relevancy passes");
-    m->gpu->finish({options.min_opacity, options.voxel_threshold, options.relative_threshold}, r.voxel_relevancy.data(), masked);
+    const float* relevancy = m->gpu->finish({options.min_opacity, options.voxel_threshold, options.relative_threshold}, masked);
+    r.voxel_relevancy.assign(relevancy, relevancy + n);  // one pass: no zero fill, then copy
     stage_done("mask, wait for the device, download");
     r.voxel_mask.assign(n, 0);
     for (uint32_t v : masked) r.voxel_mask[v] = 1;
     stage_done("mask array");
-    add_instances(scene.voxels.grid, masked, r);
-    stage_done("instances (host)");
+    add_instances(scene.voxels.grid, masked, r, &m->stages);
     return r;
 }
 

@@ -3,6 +3,8 @@
 // share, so both give the same mask rule, instances and order. Internal to src/query and src/cuda.
 #pragma once
 
+#include "langsvr/util/stage_time.h"
+
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -65,6 +67,9 @@ std::vector<uint8_t> voxel_mask_of(const std::vector<float>& relevancy, const st
 
 /// From the masked voxels (ascending indices) and r.voxel_relevancy: r.instances (26-connected
 /// groups with boxes, centroids and peaks, best first) and r.voxel_instance.
-void add_instances(const Grid& grid, const std::vector<uint32_t>& masked, SceneQueryResult& r);
+/// With `stages`, the wall time of its parts (probes, unions, boxes and order, voxel_instance)
+/// is added there (CudaSceneQuery::last_host_stages).
+void add_instances(const Grid& grid, const std::vector<uint32_t>& masked, SceneQueryResult& r,
+                   std::vector<StageTime>* stages = nullptr);
 
 }  // namespace langsvr::query

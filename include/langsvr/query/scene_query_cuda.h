@@ -40,7 +40,8 @@ public:
     /// Device milliseconds (relevancy passes and mask, by CUDA events) of the last query.
     double last_device_ms() const;
     /// Host wall time of the last query's parts, in order (for benchmarks): queueing the
-    /// relevancy passes, waiting for the device and downloading, the mask array, the instances.
+    /// relevancy passes, waiting for the device and downloading, the mask array, the instances'
+    /// parts.
     std::vector<StageTime> last_host_stages() const;
 
 private:
