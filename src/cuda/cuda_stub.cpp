@@ -65,6 +65,7 @@ void VoxelRelevancyGpu::add_linear_level(int, const LinearProjectionView&) {}
 void VoxelRelevancyGpu::add_decoded_level(int, const float*, int) {}
 const float* VoxelRelevancyGpu::finish(const MaskRule&, std::vector<uint32_t>&) { return nullptr; }
 double VoxelRelevancyGpu::last_device_ms() const { return 0; }
+size_t VoxelRelevancyGpu::count() const { return 0; }
 
 }  // namespace langsvr::query::gpu_detail
 

@@ -301,6 +301,8 @@ const float* VoxelRelevancyGpu::finish(const MaskRule& rule, std::vector<uint32_
     return m->pinned;
 }
 
+size_t VoxelRelevancyGpu::count() const { return m->count; }
+
 double VoxelRelevancyGpu::last_device_ms() const {
     float ms = 0;
     LANGSVR_CUDA_CHECK(cudaEventElapsedTime(&ms, m->start, m->stop));

@@ -52,7 +52,8 @@ public:
     void add_decoded_level(int offset, const float* phrases, int num_phrases);
     /// The mask of query_scene (opacity, absolute and relative thresholds) and its voxels:
     /// downloads the masked voxels, ascending, into `masked`, and returns the relevancy [count]
-    /// in pinned host memory, valid until the next reset(). Synchronizes.
+    /// in pinned host memory, valid until the next finish(). Synchronizes.
+    size_t count() const;  ///< voxels uploaded
     const float* finish(const MaskRule& rule, std::vector<uint32_t>& masked);
     /// Milliseconds from reset() to the end of finish()'s device work for the last query, by
     /// events: the relevancy passes and the mask, and the small uploads between them (0 before

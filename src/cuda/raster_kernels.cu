@@ -1,8 +1,10 @@
 // SPDX-License-Identifier: Apache-2.0
 // The kernels of the CUDA rasterizer. They mirror src/render/rasterizer_cpu.cpp step by step and
 // call the same per-element math (voxel_math.h); every expression that the CPU evaluates is
-// written here in the same order, so that with --fmad=false the GPU rounds exactly like the CPU
-// (docs/cuda.md). Float only; the double parts (projection, rays) are double on the CPU too.
+// written here in the same order, so that with --fmad=false the forward pass rounds exactly like
+// the CPU (docs/cuda.md). The backward pass recovers each hit's T by division and the distortion's
+// sums in front by subtraction, so its gradients agree to float rounding, not bit for bit.
+// Float only; the double parts (projection, rays) are double on the CPU too.
 #include <cuda_runtime.h>
 
 #include <string>
@@ -522,7 +524,7 @@ __global__ void __launch_bounds__(kB) backward_kernel(const BackwardArgs A) {
                 prio = fabs(double(dL_dalpha * alpha));
                 // alpha = 1 - exp(-I) unless clamped at max_alpha.
                 const float transmit = expf(-optical);
-                if (A.acc_corner && 1.f - transmit < max_alpha) {
+                if (A.acc_corner && !(1.f - transmit >= max_alpha)) {
                     const float dL_dI = dL_dalpha * transmit;
                     for (int c = 0; c < 8; ++c) vals[c] = dL_dI * dI_dg[c];
                 }

@@ -90,15 +90,18 @@ void restructure_voxels(VoxelScene& scene, const std::vector<uint8_t>* keep, con
         if (keep && !(*keep)[v]) return 0;
         return split && (*split)[v] && g.levels[v] < kMaxLevel ? 8 : 1;
     };
-    std::vector<uint32_t> first(n + 1, 0);
+    std::vector<size_t> first(n + 1, 0);
     for (size_t v = 0; v < n; ++v) first[v + 1] = first[v] + outputs(v);
     const size_t total = first[n];
+    if (total > size_t(UINT32_MAX) / 8)  // before allocating: rebuild_corners numbers corner slots in 32 bits
+        throw Error(Status::out_of_memory,
+                    fmt::format("restructure: {} voxels; corner slots are numbered in 32 bits (at most 536870911 voxels)", total));
     std::vector<uint64_t> paths(total);
     std::vector<uint8_t> levels(total);
     std::vector<uint32_t> source(total);
     std::vector<float> corner_values(total * 8);
     parallel_for(n, [&](size_t v, int) {
-        const uint32_t count = first[v + 1] - first[v];
+        const size_t count = first[v + 1] - first[v];
         if (count == 0) return;
         float gc[8];
         for (int c = 0; c < 8; ++c) gc[c] = scene.fields.density[g.corners[v * 8 + size_t(c)]];
@@ -124,7 +127,10 @@ void restructure_voxels(VoxelScene& scene, const std::vector<uint8_t>* keep, con
         }
     }, 4096);
 
-    scene.grid.assign(std::move(paths), std::move(levels));  // already in path order: no permutation
+    // Old voxels are in path order and a voxel's children follow its path in order, so the new list
+    // is sorted: source and corner_values need no permutation.
+    if (!std::is_sorted(paths.begin(), paths.end())) throw Error(Status::internal, "restructure: voxel paths out of order");
+    scene.grid.assign(std::move(paths), std::move(levels));
     Fields& f = scene.fields;
     f.sh = gather_rows(f.sh, kShCoefficients * 3, source);
     f.feature = gather_rows(f.feature, size_t(f.feature_dim), source);

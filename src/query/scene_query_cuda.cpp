@@ -42,6 +42,10 @@ SceneQueryResult CudaSceneQuery::query(const QueryEmbeddings& e, const SceneQuer
         throw Error(Status::invalid_argument,
                     fmt::format("query embedding is {}-d, the scene's language space is {}-d", e.dim, lang.codec.input_dim));
     const size_t n = scene.voxels.num_voxels();
+    if (n != m->gpu->count())
+        throw Error(Status::invalid_argument,
+                    fmt::format("CudaSceneQuery: the scene has {} voxels, {} when it was uploaded (build a new CudaSceneQuery)", n,
+                                m->gpu->count()));
     const int k = lang.codec.latent_dim;
     m->stages.clear();
     auto t = std::chrono::steady_clock::now();
@@ -62,10 +66,10 @@ SceneQueryResult CudaSceneQuery::query(const QueryEmbeddings& e, const SceneQuer
     }
     SceneQueryResult r;
     std::vector<uint32_t> masked;
-    stage_done("queue the relevancy passes");
+    stage_done("relevancy passes (queued, then waited for)");
     const float* relevancy = m->gpu->finish({options.min_opacity, options.voxel_threshold, options.relative_threshold}, masked);
     r.voxel_relevancy.assign(relevancy, relevancy + n);  // one pass: no zero fill, then copy
-    stage_done("mask, wait for the device, download");
+    stage_done("mask kernels, downloads and the relevancy copy");
     r.voxel_mask.assign(n, 0);
     for (uint32_t v : masked) r.voxel_mask[v] = 1;
     stage_done("mask array");

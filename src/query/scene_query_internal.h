@@ -3,14 +3,13 @@
 // share, so both give the same mask rule, instances and order. Internal to src/query and src/cuda.
 #pragma once
 
-#include "langsvr/util/stage_time.h"
-
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <vector>
 
 #include "langsvr/query/scene_query.h"
+#include "langsvr/util/stage_time.h"
 
 namespace langsvr::query {
 

@@ -39,9 +39,9 @@ public:
     SceneQueryResult query(const QueryEmbeddings& embeddings, const SceneQueryOptions& options) const;
     /// Device milliseconds (relevancy passes and mask, by CUDA events) of the last query.
     double last_device_ms() const;
-    /// Host wall time of the last query's parts, in order (for benchmarks): queueing the
-    /// relevancy passes, waiting for the device and downloading, the mask array, the instances'
-    /// parts.
+    /// Host wall time of the last query's parts, in order (for benchmarks): the relevancy passes
+    /// (each level's pass is waited for), the mask kernels with the downloads and the relevancy
+    /// copy, the mask array, and the instances' four parts.
     std::vector<StageTime> last_host_stages() const;
 
 private:

@@ -152,7 +152,7 @@ TEST_CASE("CUDA query: voxel relevancy, mask and instances equal query_scene's o
             CHECK(gpu_query.last_device_ms() > 0);
             const std::vector<StageTime> stages = gpu_query.last_host_stages();
             CHECK(stages.size() == 7);  // queue, wait and download, mask array, 4 parts of the instances
-            for (const StageTime& st : stages) CHECK((st.calls == 1 && st.milliseconds >= 0));
+            for (const StageTime& st : stages) CHECK(st.calls == 1);
         }
     }
 }

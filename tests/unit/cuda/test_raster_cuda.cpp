@@ -394,6 +394,39 @@ TEST_CASE("cuda: backward with the default thresholds") {
         }
 }
 
+TEST_CASE("cuda: backward through deep transmittance (early stop off, pixels stop at kMinTransmittance)") {
+    // The backward pass divides T_{i+1} by (1 - alpha_i) to recover each hit's T; here most
+    // pixels fall through 1e-20 and stop at kMinTransmittance, the rule that keeps those
+    // divisions normal. The CPU stops there too.
+    if (!gpu_or_skip()) return;
+    CudaRasterizer gpu;
+    const SceneCase cases[] = {{81, 3, 8, 48, 40, 1, true, false}, {82, 4, 0, 40, 36, 2, false, true}};
+    for (const SceneCase& c : cases)
+        for (double scale : {300.0, 3000.0}) {
+            const Scene sc = make_scene(c);
+            std::mt19937_64 rng(c.seed);
+            const RandomOutputGradients dl(rng, size_t(c.width) * c.height, c.k);
+            RenderSettings s;
+            s.density_scale = scale;
+            s.samples_per_voxel = c.samples;
+            s.early_stop_transmittance = 0;
+            s.use_background = c.background;
+            s.background = {0.3f, 0.1f, 0.8f};
+            if (c.seed == 82) s.lambda_distortion = 0.2 * c.width * c.height;
+            const std::string label = describe(c, sc.grid.num_voxels()) + " early stop off, density_scale " +
+                                      std::to_string(int(scale));
+            CAPTURE(label);
+            if (scale > 1000) {  // the case this test is for must occur
+                RenderResult<float> cpu;
+                render_forward(sc.grid, sc.fparams.view(), sc.camera, s, channel_rgb, cpu);
+                size_t deep = 0;
+                for (float t : cpu.transmittance) deep += t < 1e-20f;
+                CHECK(deep > 0);
+            }
+            MESSAGE(check_backward(gpu, sc, s, channels_of(c), dl.view(), label, 1e-3));
+        }
+}
+
 TEST_CASE("cuda: gradients accumulate across backward calls until zero_gradients; groups can be left out") {
     if (!gpu_or_skip()) return;
     CudaRasterizer gpu;

@@ -224,7 +224,9 @@ TEST_CASE("Grid::assign of shuffled mixed-level leaves: sorted paths and the ref
 }
 
 TEST_CASE("Grid::locate_in finds what locate finds, among a subset of the leaves") {
-    std::mt19937_64 rng(std::random_device{}());
+    const uint32_t seed = std::random_device{}();
+    INFO("seed " << seed);
+    std::mt19937_64 rng(seed);
     VoxelScene scene;
     scene.grid = Grid::dense({0.2, -0.1, 0.3}, 2.0, 3);
     reset_fields(scene, 0);
@@ -270,7 +272,9 @@ TEST_CASE("Grid::locate_in finds what locate finds, among a subset of the leaves
 }
 
 TEST_CASE("restructure_voxels equals prune_voxels then subdivide_voxels, bit for bit") {
-    std::mt19937_64 rng(std::random_device{}());
+    const uint32_t seed = std::random_device{}();
+    INFO("seed " << seed);
+    std::mt19937_64 rng(seed);
     VoxelScene scene;
     scene.grid = Grid::dense({0, 0, 0}, 1.0, 3);
     reset_fields(scene, 3);
