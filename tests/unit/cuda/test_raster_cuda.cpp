@@ -400,7 +400,8 @@ TEST_CASE("cuda: backward through deep transmittance (early stop off, pixels sto
     // divisions normal. The CPU stops there too.
     if (!gpu_or_skip()) return;
     CudaRasterizer gpu;
-    const SceneCase cases[] = {{81, 3, 8, 48, 40, 1, true, false}, {82, 4, 0, 40, 36, 2, false, true}};
+    // Small: with early stop off every pixel walks its whole list (slow in the CPU emulation).
+    const SceneCase cases[] = {{81, 3, 8, 40, 32, 1, true, false}, {82, 3, 0, 33, 17, 2, false, true}};
     for (const SceneCase& c : cases)
         for (double scale : {300.0, 3000.0}) {
             const Scene sc = make_scene(c);
