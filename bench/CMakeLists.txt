@@ -23,7 +23,7 @@ if(langsvr_git_dir_result EQUAL 0 AND EXISTS "${langsvr_git_dir}/logs/HEAD")
   set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS "${langsvr_git_dir}/logs/HEAD")
 endif()
 
-foreach(program bench_train bench_render bench_clip bench_query bench_geometry bench_language bench_viewer)
+foreach(program bench_train bench_render bench_clip bench_query bench_geometry bench_language bench_viewer bench_grid)
   add_executable(${program} ${program}.cpp)
   set_target_properties(${program} PROPERTIES OUTPUT_NAME ${program})
   target_link_libraries(${program} PRIVATE langsvr_core langsvr_cli_args fmt::fmt nlohmann_json::nlohmann_json)

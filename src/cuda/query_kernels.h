@@ -53,8 +53,9 @@ public:
     /// The mask of query_scene (opacity, absolute and relative thresholds) and its voxels:
     /// downloads the masked voxels, ascending, into `masked`, and returns the relevancy [count]
     /// in pinned host memory, valid until the next finish(). Synchronizes.
-    size_t count() const;  ///< voxels uploaded
     const float* finish(const MaskRule& rule, std::vector<uint32_t>& masked);
+    /// Voxels uploaded.
+    size_t count() const;
     /// Milliseconds from reset() to the end of finish()'s device work for the last query, by
     /// events: the relevancy passes and the mask, and the small uploads between them (0 before
     /// the first query).

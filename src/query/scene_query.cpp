@@ -4,7 +4,6 @@
 #include <fmt/format.h>
 
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <cstring>
 #include <numeric>
@@ -240,13 +239,7 @@ std::vector<uint8_t> voxel_mask_of(const std::vector<float>& relevancy, const st
 
 void add_instances(const Grid& grid, const std::vector<uint32_t>& masked, SceneQueryResult& r,
                    std::vector<StageTime>* stages) {
-    auto t = std::chrono::steady_clock::now();
-    auto stage_done = [&](const char* name) {
-        if (!stages) return;
-        const auto now = std::chrono::steady_clock::now();
-        add_stage_time(*stages, name, std::chrono::duration<double, std::milli>(now - t).count());
-        t = now;
-    };
+    StageLaps laps(stages);
     const size_t n = grid.num_voxels();
     // Union-find over the masked voxels alone (positions in `masked`): voxels are joined when they
     // touch (faces, edges or corners), found by probing just outside each voxel in the 26
@@ -279,7 +272,7 @@ void add_instances(const Grid& grid, const std::vector<uint32_t>& masked, SceneQ
                         grid.locate_in(masked, c + Vec3d{double(dx), double(dy), double(dz)} * reach);
                 }
     }, 64);
-    stage_done("instances: neighbour probes");
+    laps.lap("instances: neighbour probes");
     for (size_t i = 0; i < m; ++i)
         for (int k = 0; k < kProbes; ++k) {
             const int64_t j = neighbour[i * kProbes + size_t(k)];
@@ -287,7 +280,7 @@ void add_instances(const Grid& grid, const std::vector<uint32_t>& masked, SceneQ
             const uint32_t a = find(uint32_t(i)), b = find(uint32_t(j));
             if (a != b) parent[std::max(a, b)] = std::min(a, b);
         }
-    stage_done("instances: unions");
+    laps.lap("instances: unions");
     // Labels in order of each group's first voxel.
     std::vector<int> label(m), root_label(m, -1);
     int count = 0;
@@ -335,10 +328,10 @@ void add_instances(const Grid& grid, const std::vector<uint32_t>& masked, SceneQ
         rank[size_t(order[size_t(i)])] = i;
     }
     r.instances = std::move(sorted);
-    stage_done("instances: boxes and order");
+    laps.lap("instances: boxes and order");
     r.voxel_instance.assign(n, -1);
     for (size_t i = 0; i < m; ++i) r.voxel_instance[masked[i]] = rank[size_t(label[i])];
-    stage_done("instances: voxel_instance");
+    laps.lap("instances: voxel_instance");
 }
 
 }  // namespace langsvr::query

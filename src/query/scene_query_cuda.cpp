@@ -3,8 +3,6 @@
 
 #include <fmt/format.h>
 
-#include <chrono>
-
 #include "../cuda/query_kernels.h"
 #include "scene_query_internal.h"
 
@@ -48,12 +46,7 @@ SceneQueryResult CudaSceneQuery::query(const QueryEmbeddings& e, const SceneQuer
                                 m->gpu->count()));
     const int k = lang.codec.latent_dim;
     m->stages.clear();
-    auto t = std::chrono::steady_clock::now();
-    auto stage_done = [&](const char* name) {
-        const auto now = std::chrono::steady_clock::now();
-        add_stage_time(m->stages, name, std::chrono::duration<double, std::milli>(now - t).count());
-        t = now;
-    };
+    StageLaps laps(&m->stages);
     m->gpu->reset();
     if (lang.codec.kind == "autoencoder") {
         std::vector<float> phrases(e.query);
@@ -66,13 +59,13 @@ SceneQueryResult CudaSceneQuery::query(const QueryEmbeddings& e, const SceneQuer
     }
     SceneQueryResult r;
     std::vector<uint32_t> masked;
-    stage_done("relevancy passes (queued, then waited for)");
+    laps.lap("relevancy passes (queued, then waited for)");
     const float* relevancy = m->gpu->finish({options.min_opacity, options.voxel_threshold, options.relative_threshold}, masked);
     r.voxel_relevancy.assign(relevancy, relevancy + n);  // one pass: no zero fill, then copy
-    stage_done("mask kernels, downloads and the relevancy copy");
+    laps.lap("mask kernels, downloads and the relevancy copy");
     r.voxel_mask.assign(n, 0);
     for (uint32_t v : masked) r.voxel_mask[v] = 1;
-    stage_done("mask array");
+    laps.lap("mask array");
     add_instances(scene.voxels.grid, masked, r, &m->stages);
     return r;
 }

@@ -4,6 +4,7 @@
 /// CudaRasterizer::stage_times).
 #pragma once
 
+#include <chrono>
 #include <cstddef>
 #include <string>
 #include <vector>
@@ -27,5 +28,22 @@ inline void add_stage_time(std::vector<StageTime>& totals, const std::string& na
         }
     totals.push_back({name, milliseconds, 1});
 }
+
+/// Times the consecutive parts of one computation: each lap(name) adds the wall time since the
+/// previous lap (or construction) to stage `name` in `*totals`. With null totals it does nothing.
+class StageLaps {
+public:
+    explicit StageLaps(std::vector<StageTime>* totals) : m_totals(totals) {}
+    void lap(const std::string& name) {
+        if (!m_totals) return;
+        const auto now = std::chrono::steady_clock::now();
+        add_stage_time(*m_totals, name, std::chrono::duration<double, std::milli>(now - m_last).count());
+        m_last = now;
+    }
+
+private:
+    std::vector<StageTime>* m_totals;
+    std::chrono::steady_clock::time_point m_last = std::chrono::steady_clock::now();
+};
 
 }  // namespace langsvr

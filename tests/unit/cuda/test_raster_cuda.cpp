@@ -372,6 +372,17 @@ TEST_CASE("cuda: backward with the distortion and colour-concentration regulariz
     }
 }
 
+/// The default thresholds (min_alpha, early stop, max_alpha clamp) at `density_scale`, with the
+/// case's sample count and background.
+RenderSettings threshold_settings(const SceneCase& c, double density_scale) {
+    RenderSettings s;
+    s.density_scale = density_scale;
+    s.samples_per_voxel = c.samples;
+    s.use_background = c.background;
+    s.background = {0.2f, 0.9f, 0.4f};
+    return s;
+}
+
 TEST_CASE("cuda: backward with the default thresholds") {
     if (!gpu_or_skip()) return;
     CudaRasterizer gpu;
@@ -381,11 +392,7 @@ TEST_CASE("cuda: backward with the default thresholds") {
             const Scene sc = make_scene(c);
             std::mt19937_64 rng(c.seed);
             const RandomOutputGradients dl(rng, size_t(c.width) * c.height, c.k);
-            RenderSettings s;
-            s.density_scale = scale;
-            s.samples_per_voxel = c.samples;
-            s.use_background = c.background;
-            s.background = {0.2f, 0.9f, 0.4f};
+            const RenderSettings s = threshold_settings(c, scale);
             const std::string label = describe(c, sc.grid.num_voxels()) + " default thresholds, density_scale " +
                                       std::to_string(int(scale));
             CAPTURE(label);
@@ -395,9 +402,10 @@ TEST_CASE("cuda: backward with the default thresholds") {
 }
 
 TEST_CASE("cuda: backward through deep transmittance (early stop off, pixels stop at kMinTransmittance)") {
-    // The backward pass divides T_{i+1} by (1 - alpha_i) to recover each hit's T; here most
-    // pixels fall through 1e-20 and stop at kMinTransmittance, the rule that keeps those
-    // divisions normal. The CPU stops there too.
+    // The backward pass divides T_{i+1} by (1 - alpha_i) to recover each hit's T; here pixels
+    // fall through 1e-20 (checked) and stop at kMinTransmittance, the rule that keeps those
+    // divisions normal. The CPU stops there too. The second case adds distortion, whose sums in
+    // front of a hit the backward pass also derives (by subtraction).
     if (!gpu_or_skip()) return;
     CudaRasterizer gpu;
     // Small: with early stop off every pixel walks its whole list (slow in the CPU emulation).
@@ -407,13 +415,9 @@ TEST_CASE("cuda: backward through deep transmittance (early stop off, pixels sto
             const Scene sc = make_scene(c);
             std::mt19937_64 rng(c.seed);
             const RandomOutputGradients dl(rng, size_t(c.width) * c.height, c.k);
-            RenderSettings s;
-            s.density_scale = scale;
-            s.samples_per_voxel = c.samples;
+            RenderSettings s = threshold_settings(c, scale);
             s.early_stop_transmittance = 0;
-            s.use_background = c.background;
-            s.background = {0.3f, 0.1f, 0.8f};
-            if (c.seed == 82) s.lambda_distortion = 0.2 * c.width * c.height;
+            if (&c == &cases[1]) s.lambda_distortion = 0.2 * c.width * c.height;
             const std::string label = describe(c, sc.grid.num_voxels()) + " early stop off, density_scale " +
                                       std::to_string(int(scale));
             CAPTURE(label);
