@@ -51,6 +51,8 @@ usage: bench_train --data SPEC [options]
   --render-scale S   with --set backend=cuda: the GPU timing renders at S x the view size
                      (default 1.5, SVRaster's supersampling); held-out PSNR/SSIM come from GPU
                      renders at the view size
+  --eval-supersample S  also report held-out PSNR/SSIM of renders at S x the view size,
+                     area-averaged back to it (default 1.5: SVRaster's test protocol; 1: off)
   --out DIR          also write held-out renders DIR/test_NNN.png next to DIR/test_NNN_gt.png
   --json PATH        result file (default bench_train.json), written atomically
 )";
@@ -65,7 +67,7 @@ int preset_iterations(const Dataset&) { return 2000; }
 /// confidence). A frame is render_forward plus a stream synchronization:
 /// the image stays in device memory, as a renderer that displays it would keep it.
 struct GpuRenderResults {
-    EvalResult eval;
+    EvalResult eval, eval_supersampled;
     RenderTiming rgb, all;
     int width = 0, height = 0;  ///< of the timed frames (the first view's, scaled)
     int feature_dim = 0;        ///< feature channels of the all-channel timing
@@ -82,7 +84,7 @@ RenderTiming time_gpu_frames(raster::CudaRasterizer& gpu, const std::vector<Came
 }
 
 GpuRenderResults gpu_render_bench(const VoxelScene& scene, const std::vector<View>& eval_views, const std::vector<Camera>& cams,
-                                  const raster::RenderSettings& s, double scale, int frames) {
+                                  const raster::RenderSettings& s, double scale, double eval_supersample, int frames) {
     GpuRenderResults out;
     raster::CudaRasterizer gpu;
     raster::SceneParams<float> p = params_of(scene);
@@ -101,12 +103,14 @@ GpuRenderResults gpu_render_bench(const VoxelScene& scene, const std::vector<Vie
     }
     gpu.upload(scene.grid, p);
     out.feature_dim = p.feature_dim;
-    out.eval = evaluate_renders(eval_views, [&](const Camera& camera) {
+    const auto render = [&](const Camera& camera) {
         gpu.render_forward(camera, s, raster::channel_rgb);
         raster::RenderResult<float> r;
         gpu.download(r);
         return rgb_image(camera.width, camera.height, r.rgb);
-    });
+    };
+    out.eval = evaluate_renders(eval_views, render);
+    if (eval_supersample != 1.0) out.eval_supersampled = evaluate_renders(eval_views, render, eval_supersample);
     std::vector<Camera> scaled;
     for (const Camera& c : cams) scaled.push_back(c.resized(int(std::lround(c.width * scale)), int(std::lround(c.height * scale))));
     out.width = scaled.front().width;
@@ -122,7 +126,7 @@ GpuRenderResults gpu_render_bench(const VoxelScene& scene, const std::vector<Vie
 int run(int argc, char** argv) {
     const cli::Args args(argc, argv, 1,
                          {.values = {"data", "iterations", "max-width", "downscale", "json", "threads", "seed", "render-views", "out",
-                                     "eval-every", "render-scale"},
+                                     "eval-every", "render-scale", "eval-supersample"},
                           .flags = {"no-undistort", "profile"},
                           .repeated = {"set"}});
     if (args.help()) {
@@ -136,6 +140,8 @@ int run(int argc, char** argv) {
     dso.files.undistort = !args.flag("no-undistort");
     const long long render_views_arg = args.get_int("render-views", 10, 1);
     const double render_scale = args.get_double("render-scale", 1.5, true);
+    const double eval_supersample = args.get_double("eval-supersample", 1.5, true);
+    if (!(eval_supersample >= 1.0 && eval_supersample <= 8.0)) throw cli::UsageError("--eval-supersample: expected a value in [1, 8]");
     const uint64_t seed = uint64_t(args.get_int("seed", 1, 0, 9223372036854775807LL));
     const std::string json_path = args.get("json", "bench_train.json");
     const std::string out_dir = args.get("out");
@@ -221,15 +227,16 @@ int run(int argc, char** argv) {
     std::vector<Camera> cams;
     for (const View& v : render_src) cams.push_back(v.camera);
     nlohmann::json eval = nullptr;
-    EvalResult e;
+    EvalResult e, e_ss;
     RenderTiming t_rgb, t_all;
     GpuRenderResults gpu;
     if (on_gpu) {
         fmt::print("evaluating {} held-out views and timing {} frames per channel set at {}x on the GPU ...\n", data.test.size(),
                    render_views, render_scale);
         std::fflush(stdout);
-        gpu = gpu_render_bench(scene, data.test, cams, settings, render_scale, render_views);
+        gpu = gpu_render_bench(scene, data.test, cams, settings, render_scale, eval_supersample, render_views);
         e = gpu.eval;
+        e_ss = gpu.eval_supersampled;
         t_rgb = gpu.rgb;
         t_all = gpu.all;
     } else {
@@ -237,6 +244,7 @@ int run(int argc, char** argv) {
             fmt::print("evaluating {} held-out views ...\n", data.test.size());
             std::fflush(stdout);
             e = evaluate_views(scene, data.test, settings);
+            if (eval_supersample != 1.0) e_ss = evaluate_views(scene, data.test, settings, eval_supersample);
         }
         fmt::print("timing {} frames per channel set ...\n", render_views);
         std::fflush(stdout);
@@ -244,9 +252,14 @@ int run(int argc, char** argv) {
         t_all = time_render(scene, cams, settings, raster::channel_rgb | raster::channel_depth | raster::channel_normal, false,
                             render_views);
     }
-    if (!data.test.empty())
+    nlohmann::json eval_ss = nullptr;
+    if (!data.test.empty()) {
         eval = {{"views", e.views}, {"psnr", e.psnr}, {"ssim", e.ssim}, {"seconds_per_view", e.seconds_per_view},
                 {"renderer", on_gpu ? "cuda" : "cpu"}};
+        if (e_ss.views > 0)
+            eval_ss = {{"views", e_ss.views}, {"supersample", eval_supersample}, {"psnr", e_ss.psnr}, {"ssim", e_ss.ssim},
+                       {"seconds_per_view", e_ss.seconds_per_view}, {"renderer", on_gpu ? "cuda" : "cpu"}};
+    }
     const std::string all_channels =
         on_gpu ? fmt::format("rgb_depth_normal_feature{}_confidence", gpu.feature_dim) : std::string("rgb_depth_normal");
     const int timed_w = on_gpu ? gpu.width : cams.front().width, timed_h = on_gpu ? gpu.height : cams.front().height;
@@ -283,6 +296,7 @@ int run(int argc, char** argv) {
         {"train_seconds", train_seconds},
         {"seconds_per_iteration", train_seconds / iterations},
         {"eval", eval},
+        {"eval_supersampled", eval_ss},
         {"eval_curve", curve},
         {"stages", stages},
         {"options", train_options_to_json(o)},
@@ -313,6 +327,8 @@ int run(int argc, char** argv) {
         {"training time", fmt::format("{:.1f} s ({:.1f} ms/iter)", train_seconds, 1000 * train_seconds / iterations)},
         {"held-out PSNR", data.test.empty() ? "n/a" : fmt::format("{:.2f} dB", e.psnr)},
         {"held-out SSIM", data.test.empty() ? "n/a" : fmt::format("{:.4f}", e.ssim)},
+        {fmt::format("held-out PSNR / SSIM, {}x supersampled", eval_supersample),
+         e_ss.views == 0 ? "n/a" : fmt::format("{:.2f} dB / {:.4f}", e_ss.psnr, e_ss.ssim)},
         {"voxels", fmt::format("{} (from {})", scene.num_voxels(), initial_voxels)},
         {"peak memory (host)", peak_mb >= 0 ? fmt::format("{:.0f} MB", peak_mb) : "n/a"},
         {"peak GPU memory", gpu_memory_mb >= 0 ? fmt::format("{:.0f} MiB (in use on the device after training)", gpu_memory_mb) : "n/a"},

@@ -52,8 +52,10 @@ void write_exr(const std::string& path, const ImageF& image);
 Image8 to_image8(const ImageF& image);
 /// 8-bit -> float [0,1].
 ImageF to_image_float(const Image8& image);
-/// Area-averaging resize (box filter), for downscaling training images.
+/// Area-averaging resize (exact box filter for any ratio), for downscaling training images.
 Image8 resize_area(const Image8& image, int new_width, int new_height);
+/// The same on float images, e.g. a supersampled render brought back to the view's size.
+ImageF resize_area(const ImageF& image, int new_width, int new_height);
 /// A one-channel map as a false-colour RGB image (dark blue -> cyan -> yellow -> red) for
 /// values in [lo, hi] (clamped): relevancy, confidence, depth.
 Image8 colorize(const ImageF& values, float lo, float hi);

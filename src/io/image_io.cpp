@@ -20,6 +20,7 @@
 #include <cstring>
 #include <exception>
 #include <memory>
+#include <type_traits>
 
 #include "langsvr/common.h"
 #include "langsvr/util/files.h"
@@ -596,7 +597,13 @@ AxisTaps axis_taps(int src, int dst) {
 
 }  // namespace
 
-Image8 resize_area(const Image8& image, int new_width, int new_height) {
+namespace {
+
+// The exact box average of `image` at the new size: the horizontal pass keeps numerators (scaled
+// by W), the vertical pass divides once by W*H. Integer samples sum exactly in int64_t (and are
+// rounded once); float samples sum in double.
+template <class T, class Sum>
+ImageT<T> resize_area_exact(const ImageT<T>& image, int new_width, int new_height) {
     if (new_width <= 0 || new_height <= 0 || new_width > 65535 || new_height > 65535)
         throw Error(Status::invalid_argument, fmt::format("resize_area: invalid target size {}x{}", new_width, new_height));
     if (image.width <= 0 || image.height <= 0 || image.channels <= 0 ||
@@ -606,30 +613,41 @@ Image8 resize_area(const Image8& image, int new_width, int new_height) {
     if (new_width == image.width && new_height == image.height) return image;
     const int W = image.width, H = image.height, C = image.channels;
     const AxisTaps tx = axis_taps(W, new_width), ty = axis_taps(H, new_height);
-    // Horizontal pass keeps numerators (scaled by W); the vertical pass divides once by W*H,
-    // so the result is the exactly rounded box average for any ratio.
-    std::vector<int64_t> rows(size_t(H) * new_width * C);
+    std::vector<Sum> rows(size_t(H) * new_width * C);
     for (int y = 0; y < H; ++y)
         for (int x = 0; x < new_width; ++x)
             for (int c = 0; c < C; ++c) {
-                int64_t s = 0;
+                Sum s = 0;
                 const size_t off = tx.offset[size_t(x)];
                 for (int k = 0; k < tx.count[size_t(x)]; ++k)
-                    s += tx.weight[off + size_t(k)] * image.at(tx.first[size_t(x)] + k, y, c);
+                    s += Sum(tx.weight[off + size_t(k)]) * Sum(image.at(tx.first[size_t(x)] + k, y, c));
                 rows[(size_t(y) * new_width + x) * C + c] = s;
             }
-    Image8 out(new_width, new_height, C);
+    ImageT<T> out(new_width, new_height, C);
     const int64_t den = int64_t(W) * H;
     for (int y = 0; y < new_height; ++y)
         for (int x = 0; x < new_width; ++x)
             for (int c = 0; c < C; ++c) {
-                int64_t s = 0;
+                Sum s = 0;
                 const size_t off = ty.offset[size_t(y)];
                 for (int k = 0; k < ty.count[size_t(y)]; ++k)
-                    s += ty.weight[off + size_t(k)] * rows[(size_t(ty.first[size_t(y)] + k) * new_width + x) * C + c];
-                out.at(x, y, c) = uint8_t(std::min<int64_t>(255, (s + den / 2) / den));
+                    s += Sum(ty.weight[off + size_t(k)]) * rows[(size_t(ty.first[size_t(y)] + k) * new_width + x) * C + c];
+                if constexpr (std::is_integral_v<T>)
+                    out.at(x, y, c) = T(std::min<int64_t>(255, (s + den / 2) / den));
+                else
+                    out.at(x, y, c) = T(s / Sum(den));
             }
     return out;
+}
+
+}  // namespace
+
+Image8 resize_area(const Image8& image, int new_width, int new_height) {
+    return resize_area_exact<uint8_t, int64_t>(image, new_width, new_height);
+}
+
+ImageF resize_area(const ImageF& image, int new_width, int new_height) {
+    return resize_area_exact<float, double>(image, new_width, new_height);
 }
 
 Image8 composite_rgba(const Image8& rgba, float background) {

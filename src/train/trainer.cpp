@@ -760,16 +760,25 @@ void Trainer::run(const TrainCallback& callback) {
     }
 }
 
-EvalResult evaluate_views(const VoxelScene& scene, const std::vector<View>& views, const raster::RenderSettings& settings) {
-    return evaluate_renders(views, [&](const Camera& camera) { return render_rgb(scene, camera, settings); });
+EvalResult evaluate_views(const VoxelScene& scene, const std::vector<View>& views, const raster::RenderSettings& settings,
+                          double supersample) {
+    return evaluate_renders(views, [&](const Camera& camera) { return render_rgb(scene, camera, settings); }, supersample);
 }
 
-EvalResult evaluate_renders(const std::vector<View>& views, const std::function<ImageF(const Camera&)>& render) {
+EvalResult evaluate_renders(const std::vector<View>& views, const std::function<ImageF(const Camera&)>& render,
+                            double supersample) {
+    if (!(supersample >= 1.0 && supersample <= 8.0))
+        throw Error(Status::invalid_argument, fmt::format("evaluate: supersample {} is outside [1, 8]", supersample));
     EvalResult out;
     if (views.empty()) return out;
     const auto start = Clock::now();
     for (const View& v : views) {
-        const ImageF rendered = render(v.camera);
+        const Camera& cam = v.camera;
+        const ImageF rendered =
+            supersample == 1.0
+                ? render(cam)
+                : resize_area(render(cam.resized(int(std::lround(cam.width * supersample)), int(std::lround(cam.height * supersample)))),
+                              cam.width, cam.height);
         const ImageF target = to_image_float(v.image);
         out.psnr += loss::psnr(rendered, target);
         out.ssim += loss::ssim(rendered, target);

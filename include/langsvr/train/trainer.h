@@ -300,8 +300,12 @@ struct EvalResult {
     int views = 0;
     double seconds_per_view = 0;
 };
-EvalResult evaluate_views(const VoxelScene& scene, const std::vector<View>& views, const raster::RenderSettings& settings);
-/// The same metrics for images made by `render` (a view's camera -> RGB in [0,1]), e.g. GPU renders.
-EvalResult evaluate_renders(const std::vector<View>& views, const std::function<ImageF(const Camera&)>& render);
+/// `supersample` > 1 renders each view at that multiple of its size and area-averages the render
+/// back to it before comparing (SVRaster's test protocol uses 1.5); 1 compares the render itself.
+EvalResult evaluate_views(const VoxelScene& scene, const std::vector<View>& views, const raster::RenderSettings& settings,
+                          double supersample = 1.0);
+/// The same metrics for images made by `render` (a camera -> RGB in [0,1]), e.g. GPU renders.
+EvalResult evaluate_renders(const std::vector<View>& views, const std::function<ImageF(const Camera&)>& render,
+                            double supersample = 1.0);
 
 }  // namespace langsvr

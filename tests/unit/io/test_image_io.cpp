@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <limits>
+#include <random>
 
 #include "io_fixtures.h"
 #include "langsvr/image.h"
@@ -153,7 +154,8 @@ TEST_CASE("to_image8 / to_image_float") {
 namespace {
 
 // Brute-force area average by supersampling-free exact overlap in double.
-double reference_area(const Image8& img, int nw, int nh, int x, int y, int c) {
+template <class Img>
+double reference_area(const Img& img, int nw, int nh, int x, int y, int c) {
     const double sx = double(img.width) / nw, sy = double(img.height) / nh;
     const double x0 = x * sx, x1 = (x + 1) * sx, y0 = y * sy, y1 = (y + 1) * sy;
     double sum = 0, wsum = 0;
@@ -195,6 +197,23 @@ TEST_CASE("resize_area: exact for integer factors, a true box filter for any rat
     for (uint8_t v : resize_area(flat, 3, 7).data) CHECK(v == 77);
     CHECK(resize_area(img, 12, 9).data == img.data);
     CHECK_THROWS_AS(resize_area(img, 0, 3), Error);
+}
+
+TEST_CASE("resize_area on float images: the box average for any ratio (a 1.5x supersampled render)") {
+    std::mt19937 rng(std::random_device{}());
+    std::uniform_real_distribution<float> u(-1.f, 2.f);
+    ImageF img(12, 9, 3);
+    for (float& v : img.data) v = u(rng);
+    for (auto [nw, nh] : {std::pair{8, 6}, std::pair{5, 4}, std::pair{17, 13}, std::pair{1, 1}}) {
+        const ImageF r = resize_area(img, nw, nh);
+        REQUIRE(r.width == nw);
+        REQUIRE(r.height == nh);
+        for (int y = 0; y < nh; ++y)
+            for (int x = 0; x < nw; ++x)
+                for (int c = 0; c < 3; ++c) CHECK(std::abs(r.at(x, y, c) - reference_area(img, nw, nh, x, y, c)) <= 1e-5);
+    }
+    CHECK(resize_area(img, 12, 9).data == img.data);
+    CHECK_THROWS_AS(resize_area(ImageF(3, 3, 1), 3, -1), Error);
 }
 
 TEST_CASE("composite_rgba") {
