@@ -7,6 +7,7 @@
 #include <atomic>
 #include <cstring>
 #include <memory>
+#include <mutex>
 #include <new>
 #include <string>
 
@@ -14,11 +15,15 @@
 #include "langsvr/langsvr.h"
 #include "langsvr/language/text_encoder.h"
 #include "langsvr/query/scene_query.h"
+#include "langsvr/query/scene_query_cuda.h"
+#include "langsvr/render/rasterizer_cuda.h"
 #include "langsvr/scene.h"
 
 struct langsvr_context {
     std::atomic<int> refs{1};
-    int32_t backend = LANGSVR_BACKEND_CPU;
+    int32_t backend = LANGSVR_BACKEND_CPU;  ///< what AUTO resolved to, never AUTO
+    bool backend_asked = false;             ///< the caller named the backend (no fallback to the CPU)
+    int cuda_device = 0;
     std::string backend_name;
     void (*log_fn)(void*, int32_t, const char*) = nullptr;
     void* log_payload = nullptr;
@@ -29,6 +34,11 @@ struct langsvr_scene {
     std::atomic<int> refs{1};
     langsvr_context* context = nullptr;  ///< retained
     langsvr::Scene scene;
+    /// With the CUDA backend: the scene's device copies, made by the first render or 3D query
+    /// that needs them (scenes never change after creation) and used by one call at a time.
+    mutable std::mutex gpu_mutex;
+    mutable std::unique_ptr<langsvr::raster::CudaRasterizer> gpu_raster;
+    mutable std::unique_ptr<langsvr::query::CudaSceneQuery> gpu_query;
 };
 
 struct langsvr_query_result {
@@ -72,6 +82,14 @@ void init_versioned(T* out, uint32_t size, size_t min_size, const T& defaults, c
 
 Camera to_camera(const langsvr_camera& c);
 langsvr_camera from_camera(const Camera& c);
+
+/// Renders raster channels of the scene with its context's backend (capi/backend.cpp).
+void render_scene(const langsvr_scene& scene, const Camera& camera, uint32_t channels, raster::RenderResult<float>& out);
+/// query::query_scene with the context's backend: on the GPU the feature render of the 2D answer
+/// and, without a camera, the whole 3D answer (query::CudaSceneQuery; scenes with feature
+/// modulation are answered on the CPU).
+query::SceneQueryResult answer_query(const langsvr_scene& scene, const query::QueryEmbeddings& embeddings,
+                                     query::SceneQueryOptions options);
 
 }  // namespace langsvr::capi
 

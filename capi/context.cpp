@@ -78,10 +78,7 @@ LANGSVR_API langsvr_status langsvr_context_create(langsvr_context** out, const l
     if (options) capi::copy_versioned(options, options->struct_size, kContextOptionsV1, o, "langsvr_context_options");
     if (o.backend != LANGSVR_BACKEND_AUTO && o.backend != LANGSVR_BACKEND_CPU && o.backend != LANGSVR_BACKEND_CUDA)
         return capi::fail(LANGSVR_ERROR_INVALID_ARGUMENT, fmt::format("langsvr_context_create: unknown backend {}", o.backend));
-    if (o.backend == LANGSVR_BACKEND_CUDA)
-        return capi::fail(LANGSVR_ERROR_UNSUPPORTED,
-                          "langsvr_context_create: the C ABI has no CUDA backend yet (the CUDA rasterizer is reachable from C++ only, "
-                          "docs/cuda.md); use LANGSVR_BACKEND_CPU or AUTO");
+    if (o.cuda_device < -1) return capi::fail(LANGSVR_ERROR_INVALID_ARGUMENT, "langsvr_context_create: cuda_device must be >= -1");
     if (o.num_threads < 0) return capi::fail(LANGSVR_ERROR_INVALID_ARGUMENT, "langsvr_context_create: num_threads must be >= 0");
     if (o.encode_text && o.encode_text_dim <= 0)
         return capi::fail(LANGSVR_ERROR_INVALID_ARGUMENT, "langsvr_context_create: encode_text needs encode_text_dim > 0");
@@ -92,9 +89,17 @@ LANGSVR_API langsvr_status langsvr_context_create(langsvr_context** out, const l
         const std::string msg = fmt::format("num_threads {} ignored: the process already uses {} threads", o.num_threads, num_threads());
         ctx->log_fn(ctx->log_payload, LANGSVR_LOG_WARNING, msg.c_str());
     }
-    // Only the CPU backend exists in this build; AUTO says so.
-    ctx->backend = LANGSVR_BACKEND_CPU;
-    ctx->backend_name = fmt::format("CPU, {} threads", num_threads());
+    // AUTO takes the GPU when this build has CUDA and the device can run its kernels.
+    ctx->cuda_device = o.cuda_device < 0 ? 0 : o.cuda_device;
+    ctx->backend_asked = o.backend != LANGSVR_BACKEND_AUTO;
+    std::string no_gpu;
+    const bool gpu = o.backend != LANGSVR_BACKEND_CPU && raster::cuda_device_available(&no_gpu, ctx->cuda_device);
+    if (o.backend == LANGSVR_BACKEND_CUDA && !gpu)
+        return capi::fail(LANGSVR_ERROR_UNSUPPORTED, fmt::format("langsvr_context_create: CUDA backend asked for, but {}", no_gpu));
+    ctx->backend = gpu ? LANGSVR_BACKEND_CUDA : LANGSVR_BACKEND_CPU;
+    ctx->backend_name = gpu ? "CUDA: " + raster::cuda_device_description(ctx->cuda_device)
+                            : fmt::format("CPU, {} threads", num_threads());
+    if (o.backend == LANGSVR_BACKEND_AUTO && !gpu) ctx->backend_name += " (no GPU: " + no_gpu + ")";
     if (o.clip_model_path) {
         // Loaded once here: a bad file fails the context (naming it), and queries share the weights.
         ctx->text_settings.clip_model_path = o.clip_model_path;

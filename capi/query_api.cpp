@@ -77,9 +77,9 @@ LANGSVR_API langsvr_status langsvr_query_text(langsvr_query_result** out, const 
     // The canonical negatives are stored in trained scenes: encode only the query then.
     if (!lang.negatives.empty()) {
         const std::vector<float> e = encoder->encode(text_utf8);
-        return finish(out, scene, query::query_scene(scene->scene, query::embed_vector(lang, e.data(), e.size()), q));
+        return finish(out, scene, capi::answer_query(*scene, query::embed_vector(lang, e.data(), e.size()), q));
     }
-    return finish(out, scene, query::query_scene(scene->scene, query::embed_text(*encoder, text_utf8), q));
+    return finish(out, scene, capi::answer_query(*scene, query::embed_text(*encoder, text_utf8), q));
     LANGSVR_API_END(scene ? scene->context : nullptr)
 }
 
@@ -95,9 +95,9 @@ LANGSVR_API langsvr_status langsvr_query_embedding(langsvr_query_result** out, c
     const query::SceneQueryOptions q = to_options(options);
     // The canonical negatives come from the scene if it stores them, else from its text encoder.
     if (!lang.negatives.empty())
-        return finish(out, scene, query::query_scene(scene->scene, query::embed_vector(lang, embedding, embedding_dim), q));
+        return finish(out, scene, capi::answer_query(*scene, query::embed_vector(lang, embedding, embedding_dim), q));
     const std::unique_ptr<TextEncoder> encoder = make_text_encoder(lang.text_encoder, scene->context->text_settings);
-    return finish(out, scene, query::query_scene(scene->scene, query::embed_vector(*encoder, embedding, embedding_dim), q));
+    return finish(out, scene, capi::answer_query(*scene, query::embed_vector(*encoder, embedding, embedding_dim), q));
     LANGSVR_API_END(scene ? scene->context : nullptr)
 }
 

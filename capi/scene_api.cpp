@@ -136,7 +136,7 @@ LANGSVR_API langsvr_status langsvr_render(const langsvr_scene* scene, const lang
     if (b.channels & LANGSVR_CHANNEL_CONFIDENCE) channels |= raster::channel_confidence;
     if (b.channels & LANGSVR_CHANNEL_MEDIAN_DEPTH) channels |= raster::channel_median_depth;
     raster::RenderResult<float> r;
-    raster::render_forward(vs.grid, params_of(vs), cam, render_settings_for(vs), channels, r);
+    capi::render_scene(*scene, cam, channels, r);
     const size_t pixels = size_t(cam.width) * cam.height;
     if (b.channels & LANGSVR_CHANNEL_RGB)
         for (size_t i = 0; i < pixels * 3; ++i) b.rgb[i] = std::clamp(r.rgb[i], 0.0f, 1.0f);

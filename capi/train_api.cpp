@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 
 #include <filesystem>
+#include <string_view>
 
 #include "capi_internal.h"
 #include "langsvr/train/data_source.h"
@@ -103,13 +104,33 @@ LANGSVR_API langsvr_status langsvr_train(langsvr_scene** out, langsvr_context* c
         remove_stale_temp_files(t.checkpoint_path);  // left by a run killed while writing it
     }
     t.log_every = std::max(1, o.progress_every);
+    if (context->backend == LANGSVR_BACKEND_CUDA) {
+        t.backend = "cuda";
+        t.cuda_device = context->cuda_device;
+    }
     // Overrides come last, so they win over the struct's fields (a changed "iterations" keeps
     // the preset's learning rates of o.iterations).
+    bool backend_overridden = false;
     for (uint32_t i = 0; i < o.num_overrides; ++i) {
         LANGSVR_CHECK_ARG(o.overrides[i], fmt::format("overrides[{}] is NULL", i));
         set_train_option(t, o.overrides[i]);
+        backend_overridden |= std::string_view(o.overrides[i]).starts_with("backend=");
     }
-    Trainer trainer(data, t);
+    // The CUDA trainer trains the RGB path only. A context that chose the GPU by itself (AUTO)
+    // trains anything else on the CPU and says so; one told to use CUDA fails, naming the options.
+    std::unique_ptr<Trainer> trainer_on;
+    try {
+        trainer_on = std::make_unique<Trainer>(data, t);
+    } catch (const Error& e) {
+        if (e.status() != Status::unsupported || t.backend != "cuda" || context->backend_asked || backend_overridden) throw;
+        if (context->log_fn) {
+            const std::string msg = fmt::format("langsvr_train: training on the CPU: {}", e.what());
+            context->log_fn(context->log_payload, LANGSVR_LOG_WARNING, msg.c_str());
+        }
+        t.backend = "cpu";
+        trainer_on = std::make_unique<Trainer>(data, t);
+    }
+    Trainer& trainer = *trainer_on;
     if (o.resume && o.checkpoint_path && std::filesystem::exists(o.checkpoint_path)) trainer.load_checkpoint(o.checkpoint_path);
     trainer.run([&](const TrainProgress& p) { return bridge.report("training", p); });
 

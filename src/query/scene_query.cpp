@@ -156,7 +156,12 @@ SceneQueryResult query_scene(const Scene& scene, const QueryEmbeddings& e, const
         const Camera& cam = *options.camera;
         validate_camera(cam, "query camera");
         raster::RenderResult<float> fwd;
-        raster::render_forward(vs.grid, params_of(vs), cam, render_settings_for(vs), raster::channel_feature, fwd);
+        if (options.render_features)
+            options.render_features(cam, fwd);
+        else
+            raster::render_forward(vs.grid, params_of(vs), cam, render_settings_for(vs), raster::channel_feature, fwd);
+        if (fwd.feature.size() != size_t(cam.width) * cam.height * size_t(channels))
+            throw Error(Status::internal, "query_scene: the feature render has the wrong size");
         r.has_map = true;
         r.width = cam.width;
         r.height = cam.height;

@@ -29,6 +29,7 @@ const std::vector<Field>& fields() {
     static const std::vector<Field> table = {
         LANGSVR_FIELD("iterations", o.iterations),
         LANGSVR_FIELD("backend", o.backend),
+        LANGSVR_FIELD("cuda_device", o.cuda_device),
         LANGSVR_FIELD("seed", o.seed),
         LANGSVR_FIELD("init_level", o.init_level),
         LANGSVR_FIELD("background_levels", o.background_levels),

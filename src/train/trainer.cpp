@@ -45,6 +45,7 @@ void validate_options(const TrainOptions& o) {
     auto bad = [](const std::string& what) { throw Error(Status::invalid_argument, "training options: " + what); };
     if (o.iterations < 1) bad(fmt::format("iterations must be >= 1 (got {})", o.iterations));
     if (o.backend != "cpu" && o.backend != "cuda") bad(fmt::format("backend '{}' is not cpu or cuda", o.backend));
+    if (o.cuda_device < 0) bad(fmt::format("cuda_device must be >= 0 (got {})", o.cuda_device));
     if (o.init_level < 1 || o.init_level > 9) bad(fmt::format("init_level {} out of range 1..9", o.init_level));
     if (o.adapt_every < 1) bad("adapt_every must be >= 1");
     if (o.sh_degree_start < 0 || o.sh_degree_start > 3) bad("sh_degree_start out of range 0..3");
@@ -167,7 +168,7 @@ void Trainer::setup_gpu() {
     if (!unsupported.empty())
         throw Error(Status::unsupported, fmt::format("{}: the CUDA trainer trains RGB only; these options need backend=cpu: {}",
                                                      m_dataset.source, fmt::join(unsupported, ", ")));
-    m_gpu = std::make_unique<cuda::CudaTrainStep>(0);
+    m_gpu = std::make_unique<cuda::CudaTrainStep>(m_options.cuda_device);
     std::vector<std::vector<float>> images;
     std::vector<const float*> pointers;
     std::vector<std::pair<int, int>> sizes;

@@ -439,6 +439,158 @@ static void test_mesh(const langsvr_scene* scene, const langsvr_query_result* qu
     langsvr_mesh_release(mesh);
 }
 
+/* ---- the CUDA backend -------------------------------------------------------------------------- */
+
+static float max_abs_difference(const float* a, const float* b, size_t n) {
+    float worst = 0.0f;
+    size_t k;
+    for (k = 0; k < n; ++k) {
+        const float d = fabsf(a[k] - b[k]);
+        if (!(d <= worst)) worst = d; /* NaN counts as the worst */
+    }
+    return worst;
+}
+
+/* Renders every channel the C ABI offers into one buffer per channel (caller frees b->*). */
+static int render_all(const langsvr_scene* scene, const langsvr_camera* cam, int feature_dim, langsvr_render_buffers* b) {
+    const size_t pixels = (size_t)cam->width * (size_t)cam->height;
+    memset(b, 0, sizeof *b);
+    b->struct_size = sizeof *b;
+    b->channels = LANGSVR_CHANNEL_RGB | LANGSVR_CHANNEL_DEPTH | LANGSVR_CHANNEL_NORMAL | LANGSVR_CHANNEL_FEATURE |
+                  LANGSVR_CHANNEL_CONFIDENCE | LANGSVR_CHANNEL_ALPHA | LANGSVR_CHANNEL_MEDIAN_DEPTH;
+    b->rgb = (float*)calloc(pixels * 3, sizeof(float));
+    b->depth = (float*)calloc(pixels, sizeof(float));
+    b->normal = (float*)calloc(pixels * 3, sizeof(float));
+    b->feature = (float*)calloc(pixels * (size_t)feature_dim, sizeof(float));
+    b->confidence = (float*)calloc(pixels, sizeof(float));
+    b->alpha = (float*)calloc(pixels, sizeof(float));
+    b->median_depth = (float*)calloc(pixels, sizeof(float));
+    if (!b->rgb || !b->depth || !b->normal || !b->feature || !b->confidence || !b->alpha || !b->median_depth) return -1;
+    return langsvr_render(scene, cam, b);
+}
+
+static void free_buffers(langsvr_render_buffers* b) {
+    free(b->rgb);
+    free(b->depth);
+    free(b->normal);
+    free(b->feature);
+    free(b->confidence);
+    free(b->alpha);
+    free(b->median_depth);
+}
+
+/* LANGSVR_BACKEND_CUDA against the CPU on one scene: every render channel within 1e-4 (the
+ * issue's forward tolerance; the GPU build rounds like the CPU, docs/cuda.md), the 3D and 2D
+ * text answers alike, RGB training on the GPU, and a clear failure for what the GPU trainer
+ * lacks. Skipped, saying so, without a usable GPU; LANGSVR_TEST_REQUIRE_CUDA=1 makes that a
+ * failure (the GPU machine's runs). */
+static void test_cuda_backend(void) {
+    langsvr_context_options o;
+    langsvr_context* cuda = NULL;
+    langsvr_context* cpu = NULL;
+    langsvr_train_options t;
+    langsvr_scene* trained = NULL;
+    langsvr_scene* on_gpu = NULL;
+    langsvr_scene* rgb_only = NULL;
+    langsvr_scene_info info;
+    langsvr_camera cam;
+    langsvr_render_buffers bc, bg;
+    langsvr_query_options q;
+    langsvr_query_result* rc = NULL;
+    langsvr_query_result* rg = NULL;
+    const char* require = getenv("LANGSVR_TEST_REQUIRE_CUDA");
+    char path[1200];
+    size_t pixels;
+    uint64_t nc = 0, ng = 0, k;
+    int32_t w, h, same = 1;
+    const float *mc, *mg;
+    const uint8_t *vc, *vg;
+
+    CHECK_OK(langsvr_context_options_init(&o, sizeof o));
+    o.backend = LANGSVR_BACKEND_CUDA;
+    if (langsvr_context_create(&cuda, &o) != LANGSVR_OK) {
+        printf("capi: CUDA backend tests skipped: %s\n", langsvr_last_error());
+        CHECK(!(require && strcmp(require, "1") == 0));
+        return;
+    }
+    CHECK(langsvr_context_backend(cuda) == LANGSVR_BACKEND_CUDA);
+    CHECK(strstr(langsvr_context_backend_name(cuda), "CUDA") != NULL);
+    o.backend = LANGSVR_BACKEND_CPU;
+    REQUIRE(langsvr_context_create(&cpu, &o) == LANGSVR_OK);
+
+    /* One scene with language, trained on the CPU, loaded into the CUDA context. */
+    tiny_train_options(&t);
+    t.iterations = 120;
+    REQUIRE(langsvr_train(&trained, cpu, "synth", &t) == LANGSVR_OK);
+    scratch_path(path, sizeof path, "capi_cuda.lsvr");
+    CHECK_OK(langsvr_scene_save(trained, path));
+    REQUIRE(langsvr_scene_load(&on_gpu, cuda, path) == LANGSVR_OK);
+    remove(path);
+    memset(&info, 0, sizeof info);
+    info.struct_size = sizeof info;
+    CHECK_OK(langsvr_scene_get_info(trained, &info));
+    REQUIRE(langsvr_scene_get_camera(trained, 0, &cam) == LANGSVR_OK);
+    pixels = (size_t)cam.width * (size_t)cam.height;
+
+    CHECK_OK(render_all(trained, &cam, info.feature_dim, &bc));
+    CHECK_OK(render_all(on_gpu, &cam, info.feature_dim, &bg));
+    CHECK(max_abs_difference(bc.rgb, bg.rgb, pixels * 3) <= 1e-4f);
+    CHECK(max_abs_difference(bc.depth, bg.depth, pixels) <= 1e-4f);
+    CHECK(max_abs_difference(bc.normal, bg.normal, pixels * 3) <= 1e-4f);
+    CHECK(max_abs_difference(bc.feature, bg.feature, pixels * (size_t)info.feature_dim) <= 1e-4f);
+    CHECK(max_abs_difference(bc.confidence, bg.confidence, pixels) <= 1e-4f);
+    CHECK(max_abs_difference(bc.alpha, bg.alpha, pixels) <= 1e-4f);
+    CHECK(max_abs_difference(bc.median_depth, bg.median_depth, pixels) <= 1e-4f);
+    free_buffers(&bc);
+    free_buffers(&bg);
+
+    /* The 3D answer (the GPU query) and the 2D one (its feature render on the GPU). */
+    CHECK_OK(langsvr_query_options_init(&q, sizeof q));
+    REQUIRE(langsvr_query_text(&rc, trained, "red ball", &q) == LANGSVR_OK);
+    REQUIRE(langsvr_query_text(&rg, on_gpu, "red ball", &q) == LANGSVR_OK);
+    mc = langsvr_query_result_voxel_relevancy(rc, &nc);
+    mg = langsvr_query_result_voxel_relevancy(rg, &ng);
+    REQUIRE(mc && mg && nc == ng && nc == info.num_voxels);
+    CHECK(max_abs_difference(mc, mg, (size_t)nc) <= 1e-5f);
+    vc = langsvr_query_result_voxel_mask(rc, &nc);
+    vg = langsvr_query_result_voxel_mask(rg, &ng);
+    REQUIRE(vc && vg && nc == ng);
+    for (k = 0; k < nc; ++k) same &= vc[k] == vg[k];
+    CHECK(same);
+    CHECK(langsvr_query_result_num_instances(rc) == langsvr_query_result_num_instances(rg));
+    langsvr_query_result_release(rc);
+    langsvr_query_result_release(rg);
+    q.camera = &cam;
+    REQUIRE(langsvr_query_text(&rc, trained, "red ball", &q) == LANGSVR_OK);
+    REQUIRE(langsvr_query_text(&rg, on_gpu, "red ball", &q) == LANGSVR_OK);
+    mc = langsvr_query_result_relevancy_map(rc, &w, &h);
+    mg = langsvr_query_result_relevancy_map(rg, &w, &h);
+    REQUIRE(mc && mg);
+    CHECK(max_abs_difference(mc, mg, pixels) <= 1e-4f);
+    langsvr_query_result_release(rc);
+    langsvr_query_result_release(rg);
+
+    /* Training on the GPU: RGB only. Language asks for the CPU trainer, and a context told to use
+     * CUDA says so instead of falling back. */
+    tiny_train_options(&t);
+    t.feature_dim = 0;
+    CHECK_OK(langsvr_train(&rgb_only, cuda, "synth", &t));
+    memset(&info, 0, sizeof info);
+    info.struct_size = sizeof info;
+    CHECK_OK(langsvr_scene_get_info(rgb_only, &info));
+    CHECK(info.num_voxels > 0 && info.has_language == 0);
+    langsvr_scene_release(rgb_only);
+    rgb_only = NULL;
+    tiny_train_options(&t);
+    CHECK_STATUS(langsvr_train(&rgb_only, cuda, "synth", &t), LANGSVR_ERROR_UNSUPPORTED);
+    CHECK(rgb_only == NULL && strstr(langsvr_last_error(), "feature_dim") != NULL);
+
+    langsvr_scene_release(on_gpu);
+    langsvr_scene_release(trained);
+    langsvr_context_release(cuda);
+    langsvr_context_release(cpu);
+}
+
 static void test_round_trip_and_query(void) {
     langsvr_context* ctx = NULL;
     langsvr_train_options t;
@@ -632,6 +784,7 @@ int main(int argc, char** argv) {
     langsvr_context_release(ctx);
     /* Here the handles go in the reverse order: context, then scene, then the query result. */
     test_round_trip_and_query();
+    test_cuda_backend();
 
     printf("capi: %d checks, %d failed\n", g_checks, g_failures);
     return g_failures == 0 ? 0 : 1;

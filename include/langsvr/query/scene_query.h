@@ -5,6 +5,7 @@
 /// the voxel features without rendering, a voxel mask, connected instances with world boxes).
 #pragma once
 
+#include <functional>
 #include <optional>
 #include <string>
 #include <vector>
@@ -13,6 +14,7 @@
 #include "langsvr/image.h"
 #include "langsvr/language/text_encoder.h"
 #include "langsvr/math.h"
+#include "langsvr/render/rasterizer.h"
 #include "langsvr/scene.h"
 
 namespace langsvr::query {
@@ -41,6 +43,9 @@ struct SceneQueryOptions {
     /// min + relative_threshold * (max - min) over the non-empty voxels (0 disables it). The
     /// logit scale keeps weakly related voxels apart from the object where r saturates near 1.
     float relative_threshold = 0.5f;
+    /// Renders the feature channel for the 2D answer; empty: the CPU rasterizer (a caller that
+    /// keeps the scene on the GPU passes its renderer, e.g. the C ABI's CUDA backend).
+    std::function<void(const Camera&, raster::RenderResult<float>&)> render_features;
 };
 
 /// One connected group of masked voxels.

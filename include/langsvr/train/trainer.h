@@ -43,6 +43,7 @@ struct TrainOptions {
     /// Adam moments and training images on the GPU and trains the RGB path (no language, depth
     /// prior or depth-normal terms: Error(unsupported) at construction); docs/cuda.md#training.
     std::string backend = "cpu";
+    int cuda_device = 0;  ///< the GPU of backend "cuda"
     uint64_t seed = 1;
     // Initialization
     int init_level = 6;            ///< inside block of (2^init_level)^3 voxels

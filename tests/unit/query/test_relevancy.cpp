@@ -270,7 +270,7 @@ TEST_CASE("query: majority filter window with the border off-by-one") {
 
 TEST_CASE("query: majority filter matches a direct count on random masks") {
     Rng rng(7);
-    for (const auto size : {std::pair{1, 1}, {2, 3}, {3, 2}, {8, 8}, {13, 9}, {30, 17}}) {
+    for (const auto& size : {std::pair{1, 1}, {2, 3}, {3, 2}, {8, 8}, {13, 9}, {30, 17}}) {
         const int w = size.first, h = size.second;  // not a structured binding: INFO captures them
         for (double density : {0.3, 0.5, 0.7}) {
             ImageT<uint8_t> m(w, h, 1);

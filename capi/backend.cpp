@@ -1,0 +1,55 @@
+// SPDX-License-Identifier: Apache-2.0
+// Where a context's work runs: the CPU rasterizer and query, or their CUDA versions with the
+// scene kept in device memory (LANGSVR_BACKEND_CUDA). The one place that chooses between them.
+#include "capi_internal.h"
+#include "langsvr/render/scene_render.h"
+
+namespace langsvr::capi {
+
+namespace {
+
+bool on_gpu(const langsvr_scene& scene) { return scene.context && scene.context->backend == LANGSVR_BACKEND_CUDA; }
+
+/// The scene's device copy, uploaded by the first call (with scene.gpu_mutex held).
+raster::CudaRasterizer& gpu_rasterizer(const langsvr_scene& scene) {
+    if (!scene.gpu_raster) {
+        auto gpu = std::make_unique<raster::CudaRasterizer>(scene.context->cuda_device);
+        gpu->upload(scene.scene.voxels.grid, params_of(scene.scene.voxels));
+        scene.gpu_raster = std::move(gpu);
+    }
+    return *scene.gpu_raster;
+}
+
+}  // namespace
+
+void render_scene(const langsvr_scene& scene, const Camera& camera, uint32_t channels, raster::RenderResult<float>& out) {
+    const VoxelScene& vs = scene.scene.voxels;
+    const raster::RenderSettings settings = render_settings_for(vs);
+    if (!on_gpu(scene)) {
+        raster::render_forward(vs.grid, params_of(vs), camera, settings, channels, out);
+        return;
+    }
+    std::lock_guard<std::mutex> lock(scene.gpu_mutex);
+    raster::CudaRasterizer& gpu = gpu_rasterizer(scene);
+    gpu.render_forward(camera, settings, channels);
+    gpu.download(out);
+}
+
+query::SceneQueryResult answer_query(const langsvr_scene& scene, const query::QueryEmbeddings& embeddings,
+                                     query::SceneQueryOptions options) {
+    if (!on_gpu(scene)) return query::query_scene(scene.scene, embeddings, options);
+    if (options.camera) {
+        // The 2D answer's feature render on the GPU; the rest is query_scene's.
+        options.render_features = [&scene](const Camera& camera, raster::RenderResult<float>& out) {
+            render_scene(scene, camera, raster::channel_feature, out);
+        };
+        return query::query_scene(scene.scene, embeddings, options);
+    }
+    const SceneLanguage* lang = scene.scene.language ? &*scene.scene.language : nullptr;
+    if (lang && !lang->modulation.empty()) return query::query_scene(scene.scene, embeddings, options);  // no GPU version
+    std::lock_guard<std::mutex> lock(scene.gpu_mutex);
+    if (!scene.gpu_query) scene.gpu_query = std::make_unique<query::CudaSceneQuery>(scene.scene, scene.context->cuda_device);
+    return scene.gpu_query->query(embeddings, options);
+}
+
+}  // namespace langsvr::capi
