@@ -201,62 +201,124 @@ __global__ void tile_offsets_kernel(const uint64_t* keys, uint32_t n, int tiles,
 }
 
 // ---- the tile kernels ---------------------------------------------------------------------------
+//
+// One block per 16x16 tile, one thread per pixel. Each warp owns an 8x4 block of the tile's
+// pixels and walks the tile's sorted list on its own, 32 entries at a time: the entries whose
+// pixel rectangle and octant can touch its pixels are staged in the warp's shared batch (in list
+// order), the others skipped. Warps never wait for each other inside the walk, and a warp whose
+// pixels are all done stops.
 
-/// One batch of a tile's list in shared memory (the [c][slot] layouts keep stores conflict-free;
-/// every thread then reads the same slot, a broadcast).
-struct BatchShared {
-    uint32_t entry[kB];
-    uint32_t rect[kB];  ///< the entry's pixel rectangle in tile coordinates: xa | xb<<8 | ya<<16 | yb<<24
-    float4 geom[kB];
-    float g[8][kB];
-    float rgb[3][kB];
-    float nrm[3][kB];
-    float conf[kB];
+constexpr int kWarps = kB / 32;
+constexpr int kMicroW = 8, kMicroH = 4;  // a warp's pixels
+static_assert(kWarps * kMicroW * kMicroH == kT * kT && kT % kMicroW == 0, "the warps' 8x4 blocks tile the tile");
+
+/// The pixel of thread t within its tile: warp w covers the 8x4 block (w % 2, w / 2), lane l
+/// its pixel (l % 8, l / 8).
+__device__ __forceinline__ void thread_pixel(int t, int& lx, int& ly) {
+    const int w = t >> 5, l = t & 31;
+    lx = (w % (kT / kMicroW)) * kMicroW + (l % kMicroW);
+    ly = (w / (kT / kMicroW)) * kMicroH + (l / kMicroW);
+}
+
+/// One warp's staged entries (the [c][slot] layouts keep stores conflict-free; every lane then
+/// reads the same slot, a broadcast).
+struct WarpBatch {
+    uint32_t entry[32];
+    uint32_t pos[32];   ///< the entry's position in the sorted list
+    uint32_t rect[32];  ///< the entry's pixel rectangle in tile coordinates: xa | xb<<8 | ya<<16 | yb<<24
+    float4 geom[32];
+    float g[8][32];
+    float rgb[3][32];
+    float nrm[3][32];
+    float conf[32];
 };
 
-__device__ __forceinline__ void load_entry(BatchShared& sb, int slot, uint32_t e, const DevScene& S, const DevFrame& F,
-                                           int tx0, int ty0, bool need_rgb, bool need_normal, bool need_conf) {
-    const uint32_t v = e & kVoxelMask;
-    sb.entry[slot] = e;
-    const int4 r = F.rect[v];
-    const int xa = max(r.x - tx0, 0), xb = min(r.z - tx0, kT - 1);
-    const int ya = max(r.y - ty0, 0), yb = min(r.w - ty0, kT - 1);
-    // An entry always overlaps its tile; an empty overlap (never expected) matches no pixel.
-    sb.rect[slot] = (xa > xb || ya > yb)
-                        ? (uint32_t(kT - 1) | (uint32_t(kT - 1) << 16))
-                        : (uint32_t(xa) | (uint32_t(xb) << 8) | (uint32_t(ya) << 16) | (uint32_t(yb) << 24));
-    sb.geom[slot] = S.geom[v];
-    float g[8];
-    const uint32_t* cr = S.corners + size_t(v) * 8;
-    for (int c = 0; c < 8; ++c) {
-        g[c] = S.density[cr[c]];
-        sb.g[c][slot] = g[c];
+/// What a warp needs to choose its entries.
+struct WarpView {
+    int tx0, ty0;      ///< the tile's first pixel
+    int px0, py0;      ///< the warp's first pixel
+    unsigned octants;  ///< bit q: some pixel of the warp has ray octant q
+};
+
+/// Stages the list entries [first, first + count), count <= 32, that can touch the warp's pixels
+/// (octant and rectangle) into wb, in list order, and returns how many. Warp-wide: every lane
+/// calls it with the same arguments.
+__device__ __forceinline__ int stage_entries(WarpBatch& wb, uint32_t first, int count, int lane, const WarpView& w,
+                                             const DevScene& S, const DevFrame& F, bool need_rgb, bool need_normal,
+                                             bool need_conf) {
+    bool pass = false;
+    uint32_t e = 0;
+    int4 r = make_int4(0, 0, -1, -1);
+    if (lane < count) {
+        e = F.entries[first + uint32_t(lane)];
+        r = F.rect[e & kVoxelMask];
+        pass = ((w.octants >> (e >> 29)) & 1u) != 0 && r.x <= w.px0 + kMicroW - 1 && r.z >= w.px0 &&
+               r.y <= w.py0 + kMicroH - 1 && r.w >= w.py0;
     }
-    if (need_rgb)
-        for (int c = 0; c < 3; ++c) sb.rgb[c][slot] = F.voxel_rgb[size_t(v) * 3 + c];
-    if (need_normal) {
-        const Vec3f n = voxel_normal(g);
-        sb.nrm[0][slot] = n.x;
-        sb.nrm[1][slot] = n.y;
-        sb.nrm[2][slot] = n.z;
+    __syncwarp();  // the lanes are done reading the previous batch
+    const unsigned staged = __ballot_sync(0xffffffffu, pass);
+    if (pass) {
+        const int slot = __popc(staged & ((1u << lane) - 1u));
+        const uint32_t v = e & kVoxelMask;
+        wb.entry[slot] = e;
+        wb.pos[slot] = first + uint32_t(lane);
+        const int xa = max(r.x - w.tx0, 0), xb = min(r.z - w.tx0, kT - 1);
+        const int ya = max(r.y - w.ty0, 0), yb = min(r.w - w.ty0, kT - 1);
+        wb.rect[slot] = uint32_t(xa) | (uint32_t(xb) << 8) | (uint32_t(ya) << 16) | (uint32_t(yb) << 24);
+        wb.geom[slot] = S.geom[v];
+        float g[8];
+        const uint32_t* cr = S.corners + size_t(v) * 8;
+        for (int c = 0; c < 8; ++c) {
+            g[c] = S.density[cr[c]];
+            wb.g[c][slot] = g[c];
+        }
+        if (need_rgb)
+            for (int c = 0; c < 3; ++c) wb.rgb[c][slot] = F.voxel_rgb[size_t(v) * 3 + c];
+        if (need_normal) {
+            const Vec3f n = voxel_normal(g);
+            wb.nrm[0][slot] = n.x;
+            wb.nrm[1][slot] = n.y;
+            wb.nrm[2][slot] = n.z;
+        }
+        if (need_conf) wb.conf[slot] = S.confidence[v];
     }
-    if (need_conf) sb.conf[slot] = S.confidence[v];
+    __syncwarp();
+    return __popc(staged);
+}
+
+/// The warp's pixel block and the octants of its pixels' rays (shared word `octants` of the
+/// warp, reset here).
+__device__ __forceinline__ WarpView warp_view(unsigned& octants, int tile, int tiles_x, int tid, bool inside,
+                                              unsigned ray_octant) {
+    WarpView w;
+    w.tx0 = (tile % tiles_x) * kT;
+    w.ty0 = (tile / tiles_x) * kT;
+    int lx0, ly0;
+    thread_pixel(tid & ~31, lx0, ly0);
+    w.px0 = w.tx0 + lx0;
+    w.py0 = w.ty0 + ly0;
+    if ((tid & 31) == 0) octants = 0;
+    __syncwarp();
+    if (inside) atomicOr(&octants, 1u << ray_octant);
+    __syncwarp();
+    w.octants = octants;
+    return w;
 }
 
 __device__ __forceinline__ bool in_rect(uint32_t r, int lx, int ly) {
     return lx >= int(r & 0xffu) && lx <= int((r >> 8) & 0xffu) && ly >= int((r >> 16) & 0xffu) && ly <= int(r >> 24);
 }
 
-/// Whether batch slot j is a hit of this pixel, as walk_tile decides it (octant, rectangle, a
+/// Whether staged slot j is a hit of this pixel, as walk_tile decides it (octant, rectangle, a
 /// non-empty segment past the near plane, alpha >= min_alpha), with the segment [a, b], optical
 /// depth and alpha; dI_dg (or null) receives the optical depth's corner gradient. The forward
 /// and backward kernels both call it, so they see exactly the same hits.
-__device__ __forceinline__ bool entry_hit(const BatchShared& sb, int j, const PixelRay& ray, int lx, int ly,
+__device__ __forceinline__ bool entry_hit(const WarpBatch& wb, int j, const PixelRay& ray, int lx, int ly,
                                           const DevSettings& set, float& a, float& b, float& optical, float& alpha,
                                           float* dI_dg) {
-    if ((sb.entry[j] >> 29) != ray.octant) return false;
-    if (!in_rect(sb.rect[j], lx, ly)) return false;
-    const float4 gm = sb.geom[j];
+    if ((wb.entry[j] >> 29) != ray.octant) return false;
+    if (!in_rect(wb.rect[j], lx, ly)) return false;
+    const float4 gm = wb.geom[j];
     const Vec3f lo{gm.x, gm.y, gm.z};
     const float size = gm.w;
     const Vec3f hi = lo + Vec3f{size, size, size};
@@ -264,28 +326,30 @@ __device__ __forceinline__ bool entry_hit(const BatchShared& sb, int j, const Pi
     a = a < ray.t_min ? ray.t_min : a;
     if (!(b > a)) return false;
     float g[8];
-    for (int c = 0; c < 8; ++c) g[c] = sb.g[c][j];
+    for (int c = 0; c < 8; ++c) g[c] = wb.g[c][j];
     optical = voxel_optical_depth(ray.origin, ray.dir, a, b, lo, size, g, set.samples, set.density_scale, dI_dg);
     const float opaque = 1.f - expf(-optical);
     alpha = opaque < set.max_alpha ? opaque : set.max_alpha;
     return !(alpha < set.min_alpha);
 }
 
-/// Forward, one block per tile, one thread per pixel. Per pixel it is walk_tile of the CPU: the
-/// tile's sorted entries of the pixel's octant whose rectangle covers the pixel, in list order,
-/// until T < stop_transmittance.
+/// Forward. Per pixel it is walk_tile of the CPU: the tile's sorted entries of the pixel's octant
+/// whose rectangle covers the pixel, in list order, until T < stop_transmittance.
 __global__ void __launch_bounds__(kB) forward_kernel(const ForwardArgs A) {
-    __shared__ BatchShared sb;
+    __shared__ WarpBatch s_batch[kWarps];
+    __shared__ unsigned s_octants[kWarps];
     extern __shared__ float s_feat[];  // with features: [k][kB] accumulators
 
-    const int tid = int(threadIdx.x);
+    const int tid = int(threadIdx.x), lane = tid & 31;
     const int tile = int(blockIdx.x);
-    const int tx0 = (tile % A.frame.tiles_x) * kT, ty0 = (tile / A.frame.tiles_x) * kT;
-    const int lx = tid % kT, ly = tid / kT;
-    const int px = tx0 + lx, py = ty0 + ly;
+    int lx, ly;
+    thread_pixel(tid, lx, ly);
+    const int px = (tile % A.frame.tiles_x) * kT + lx, py = (tile / A.frame.tiles_x) * kT + ly;
     const bool inside = px < A.cam.width && py < A.cam.height;
     const size_t pix = inside ? size_t(py) * size_t(A.cam.width) + size_t(px) : 0;
     const PixelRay ray = make_ray(A.cam, inside ? px : 0, inside ? py : 0, A.set.near_plane);
+    WarpBatch& wb = s_batch[tid >> 5];
+    const WarpView view = warp_view(s_octants[tid >> 5], tile, A.frame.tiles_x, tid, inside, ray.octant);
 
     const bool c_rgb = (A.channels & channel_rgb) != 0;
     const bool c_depth = (A.channels & channel_depth) != 0;
@@ -306,28 +370,25 @@ __global__ void __launch_bounds__(kB) forward_kernel(const ForwardArgs A) {
     float w_sum = 0.f, wm_sum = 0.f;
 
     const uint32_t begin = A.frame.tile_offsets[tile], end = A.frame.tile_offsets[tile + 1];
-    for (uint32_t base = begin; base < end; base += kB) {
-        if (__syncthreads_count(!done) == 0) break;  // also: everyone is done with the last batch
-        if (base + tid < end)
-            load_entry(sb, tid, A.frame.entries[base + tid], A.scene, A.frame, tx0, ty0, c_rgb, c_normal, c_conf);
-        __syncthreads();
-        const int n = int(min(end - base, uint32_t(kB)));
+    for (uint32_t base = begin; base < end; base += 32) {
+        if (__ballot_sync(0xffffffffu, !done) == 0) break;
+        const int n = stage_entries(wb, base, int(min(end - base, 32u)), lane, view, A.scene, A.frame, c_rgb, c_normal, c_conf);
         for (int j = 0; j < n && !done; ++j) {
             float a, b, optical, alpha;
-            if (!entry_hit(sb, j, ray, lx, ly, A.set, a, b, optical, alpha, (float*)nullptr)) continue;
+            if (!entry_hit(wb, j, ray, lx, ly, A.set, a, b, optical, alpha, (float*)nullptr)) continue;
             const float w = T * alpha;
-            const uint32_t v = sb.entry[j] & kVoxelMask;
+            const uint32_t v = wb.entry[j] & kVoxelMask;
             if (c_rgb)
-                for (int c = 0; c < 3; ++c) acc_rgb[c] += w * sb.rgb[c][j];
+                for (int c = 0; c < 3; ++c) acc_rgb[c] += w * wb.rgb[c][j];
             if (c_depth) acc_depth += w * 0.5f * (a + b) * ray.z_scale;
             if (c_median && T > 0.5f && T * (1.f - alpha) <= 0.5f) median = 0.5f * (a + b) * ray.z_scale;
             if (c_normal)
-                for (int c = 0; c < 3; ++c) acc_n[c] += w * sb.nrm[c][j];
+                for (int c = 0; c < 3; ++c) acc_n[c] += w * wb.nrm[c][j];
             if (k) {
                 const float* f = A.scene.feature + size_t(v) * size_t(k);
                 for (int c = 0; c < k; ++c) my_feat[c * kB] += w * f[c];
             }
-            if (c_conf) acc_conf += w * sb.conf[j];
+            if (c_conf) acc_conf += w * wb.conf[j];
             if (c_dist) {
                 const float m = 0.5f * (distortion_distance_f(a, unit) + distortion_distance_f(b, unit));
                 w_sum += w;
@@ -335,7 +396,7 @@ __global__ void __launch_bounds__(kB) forward_kernel(const ForwardArgs A) {
             }
             if (A.max_weight_bits) atomicMax(A.max_weight_bits + v, __float_as_int(w));
             ++nhits;
-            last = base + uint32_t(j);
+            last = wb.pos[j];
             last_trans = T;
             T *= 1.f - alpha;
             if (T < A.set.early_stop) done = true;
@@ -372,29 +433,33 @@ __device__ __forceinline__ float* scalar_target(const BackwardArgs& A, int q, ui
     return A.grad_conf ? A.grad_conf + v : nullptr;
 }
 
-/// Backward, one block per tile. The block walks the tile's list back to front in shared
-/// batches, from the last hit of any of its pixels; each thread tests every entry as the forward
-/// pass did (entry_hit) from its own last hit on, until it has seen as many hits as the forward
-/// pass counted. A hit's T comes from the one behind it, T_i = T_{i+1} / (1 - alpha_i), starting
-/// from the forward pass's T in front of the last hit; the per-hit math is then the CPU's reverse
-/// walk with exact suffix terms R, Q. The per-voxel sums are reduced over the warp (every lane
-/// hitting an entry hits the same voxel) and added with one atomic per quantity.
+/// Backward. Each warp walks the tile's list back to front, 32 entries at a time, from the last
+/// hit of any of its pixels; each thread tests every staged entry as the forward pass did
+/// (entry_hit) from its own last hit on, until it has seen as many hits as the forward pass
+/// counted. A hit's T comes from the one behind it, T_i = T_{i+1} / (1 - alpha_i), starting from
+/// the forward pass's T in front of the last hit; the per-hit math is then the CPU's reverse walk
+/// with exact suffix terms R, Q. The per-voxel sums are reduced over the warp (every lane hitting
+/// an entry hits the same voxel) and added with one atomic per quantity.
 __global__ void __launch_bounds__(kB) backward_kernel(const BackwardArgs A) {
-    __shared__ BatchShared sb;
+    __shared__ WarpBatch s_batch[kWarps];
     __shared__ ReduceShared sr;
-    __shared__ uint32_t s_top;
+    __shared__ unsigned s_octants[kWarps];
+    __shared__ uint32_t s_top[kWarps];
     __shared__ unsigned long long s_hits;
     extern __shared__ float s_rfeat[];  // [k][kB] suffix terms of the features
 
-    const int tid = int(threadIdx.x);
+    const int tid = int(threadIdx.x), lane = tid & 31, warp = tid >> 5;
     const int tile = int(blockIdx.x);
+    int lx, ly;
+    thread_pixel(tid, lx, ly);
     const int tx0 = (tile % A.frame.tiles_x) * kT, ty0 = (tile / A.frame.tiles_x) * kT;
-    const int lx = tid % kT, ly = tid / kT;
     const int px = tx0 + lx, py = ty0 + ly;
     const int W = A.cam.width;
     const bool inside = px < W && py < A.cam.height;
     const size_t pix = inside ? size_t(py) * size_t(W) + size_t(px) : 0;
     const PixelRay ray = make_ray(A.cam, inside ? px : 0, inside ? py : 0, A.set.near_plane);
+    WarpBatch& wb = s_batch[warp];
+    const WarpView view = warp_view(s_octants[warp], tile, A.frame.tiles_x, tid, inside, ray.octant);
     const int k = A.scene.feature_dim;
     const bool g_rgb = A.g_rgb != nullptr, g_depth = A.g_depth != nullptr, g_normal = A.g_normal != nullptr,
                g_feat = A.g_feature != nullptr, g_conf = A.g_conf != nullptr;
@@ -437,30 +502,26 @@ __global__ void __launch_bounds__(kB) backward_kernel(const BackwardArgs A) {
     if (g_feat)
         for (int c = 0; c < k; ++c) my_rf[c * kB] = 0.f;
 
-    if (tid == 0) {
-        s_top = 0;
-        s_hits = 0;
-    }
-    __syncthreads();
-    if (remaining > 0) atomicMax(&s_top, last + 1);
-    __syncthreads();
+    if (tid == 0) s_hits = 0;
+    if (lane == 0) s_top[warp] = 0;
+    __syncwarp();
+    if (remaining > 0) atomicMax(&s_top[warp], last + 1);
+    __syncwarp();
     const uint32_t begin = A.frame.tile_offsets[tile];
-    uint32_t top = s_top;  // one past the last list position any pixel of the tile uses
-    const int lane = tid & 31, wbase = tid & ~31;
+    uint32_t top = s_top[warp];  // one past the last list position any pixel of the warp uses
+    const int wbase = tid & ~31;
 
     while (top > begin) {
-        if (__syncthreads_count(remaining > 0) == 0) break;
-        const uint32_t lo_i = top - begin > uint32_t(kB) ? top - uint32_t(kB) : begin;
-        const int n = int(top - lo_i);
-        if (tid < n) load_entry(sb, tid, A.frame.entries[lo_i + tid], A.scene, A.frame, tx0, ty0, g_rgb, g_normal, g_conf);
-        __syncthreads();
-        for (int j = n - 1; j >= 0; --j) {  // block-uniform: every lane reaches the warp votes
-            const uint32_t pos = lo_i + uint32_t(j);
+        if (__ballot_sync(0xffffffffu, remaining > 0) == 0) break;
+        const uint32_t lo_i = top - begin > 32u ? top - 32u : begin;
+        const int n = stage_entries(wb, lo_i, int(top - lo_i), lane, view, A.scene, A.frame, g_rgb, g_normal, g_conf);
+        for (int j = n - 1; j >= 0; --j) {  // warp-uniform: every lane reaches the warp votes
+            const uint32_t pos = wb.pos[j];
             float a = 0.f, b = 0.f, optical = 0.f, alpha = 0.f;
             float dI_dg[8];
             const bool hit = remaining > 0 && pos <= last &&
-                             entry_hit(sb, j, ray, lx, ly, A.set, a, b, optical, alpha, dI_dg);
-            const uint32_t v = sb.entry[j] & kVoxelMask;
+                             entry_hit(wb, j, ray, lx, ly, A.set, a, b, optical, alpha, dI_dg);
+            const uint32_t v = wb.entry[j] & kVoxelMask;
             float vals[kScalars];
             for (int q = 0; q < kScalars; ++q) vals[q] = 0.f;
             float w = 0.f;
@@ -474,7 +535,7 @@ __global__ void __launch_bounds__(kB) backward_kernel(const BackwardArgs A) {
                 float dl = -gt * Q;  // dL/dalpha / T
                 if (g_rgb)
                     for (int c = 0; c < 3; ++c) {
-                        const float col = sb.rgb[c][j];
+                        const float col = wb.rgb[c][j];
                         dl += gr[c] * (col - R_rgb[c]);
                         vals[8 + c] = gr[c] * w + (has_target ? A.concentrate * w * 2.f * (col - tgt[c]) : 0.f);
                         R_rgb[c] = alpha * col + (1.f - alpha) * R_rgb[c];
@@ -486,7 +547,7 @@ __global__ void __launch_bounds__(kB) backward_kernel(const BackwardArgs A) {
                 }
                 if (g_normal)
                     for (int c = 0; c < 3; ++c) {
-                        const float nv = sb.nrm[c][j];
+                        const float nv = wb.nrm[c][j];
                         dl += gn[c] * (nv - R_n[c]);
                         vals[11 + c] = gn[c] * w;
                         R_n[c] = alpha * nv + (1.f - alpha) * R_n[c];
@@ -501,7 +562,7 @@ __global__ void __launch_bounds__(kB) backward_kernel(const BackwardArgs A) {
                     }
                 }
                 if (g_conf) {
-                    const float cv = sb.conf[j];
+                    const float cv = wb.conf[j];
                     if (lang) dl += gc * (cv - R_conf);
                     vals[14] = gc * w;
                     R_conf = alpha * cv + (1.f - alpha) * R_conf;
@@ -555,7 +616,9 @@ __global__ void __launch_bounds__(kB) backward_kernel(const BackwardArgs A) {
                     float s = 0.f;
                     for (unsigned mm = mask; mm; mm &= mm - 1) {
                         const int t = wbase + __ffs(int(mm)) - 1;
-                        const size_t tp = size_t(ty0 + t / kT) * size_t(W) + size_t(tx0 + t % kT);
+                        int tlx, tly;
+                        thread_pixel(t, tlx, tly);
+                        const size_t tp = size_t(ty0 + tly) * size_t(W) + size_t(tx0 + tlx);
                         s += A.g_feature[tp * size_t(k) + c] * sr.w[t];
                     }
                     if (s != 0.f) atomicAdd(A.grad_feature + size_t(v) * size_t(k) + c, s);
@@ -567,6 +630,7 @@ __global__ void __launch_bounds__(kB) backward_kernel(const BackwardArgs A) {
     // The forward pass's hits, all found, and the front one's T back at 1 (up to the rounding of
     // the divisions): otherwise the scene changed between the passes.
     if (inside && my_hits > 0 && (remaining != 0 || !(fabsf(trans_behind - 1.f) <= 1e-2f))) atomicExch(A.error_flag, 1);
+    __syncthreads();  // s_hits was reset before any thread adds to it
     if (my_hits > 0) atomicAdd(&s_hits, (unsigned long long)(my_hits - remaining));
     __syncthreads();
     if (tid == 0 && s_hits > 0) atomicAdd(A.hit_count, s_hits);

@@ -137,4 +137,5 @@ inline unsigned atomicMax(unsigned* p, unsigned v) {
     }
     return old;
 }
+inline unsigned atomicOr(unsigned* p, unsigned v) { return std::atomic_ref<unsigned>(*p).fetch_or(v); }
 inline int atomicExch(int* p, int v) { return std::atomic_ref<int>(*p).exchange(v); }
