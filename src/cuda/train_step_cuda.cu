@@ -51,6 +51,7 @@ struct CudaTrainStep::Impl {
     std::vector<std::pair<int, int>> sizes;
     size_t num_voxels = 0, num_points = 0;
     DeviceBuffer<float> dL_drgb, dL_dT;
+    DeviceBuffer<float> low_rgb, low_T, hi_dL_drgb, hi_dL_dT, hi_target;  ///< supersampled iterations
     DeviceBuffer<double> scalar;
     DeviceBuffer<float> m_density, v_density, m_sh0, v_sh0, m_shs, v_shs, max_w;
     int64_t step_density = 0, step_sh0 = 0, step_shs = 0;
@@ -111,29 +112,46 @@ void CudaTrainStep::set_moments(const optim::AdamState& density, const optim::Ad
     LANGSVR_CUDA_CHECK(cudaStreamSynchronize(s));
 }
 
-TrainStepResult CudaTrainStep::step(int view, const Camera& camera, const TrainStepSettings& st) {
+TrainStepResult CudaTrainStep::step(int view, const Camera& render_camera, const TrainStepSettings& st) {
     if (view < 0 || size_t(view) >= m->images.size()) throw Error(Status::internal, "CudaTrainStep::step: no such view");
     const auto [W, H] = m->sizes[size_t(view)];
-    if (camera.width != W || camera.height != H) throw Error(Status::internal, "CudaTrainStep::step: camera and image sizes differ");
+    if (render_camera.width < W || render_camera.height < H)
+        throw Error(Status::internal, "CudaTrainStep::step: the render is smaller than the image");
     const cudaStream_t s = m->stream();
     raster::CudaRasterizer& r = m->raster;
     const bool t_losses = st.lambda_t_concentrate > 0 || st.lambda_t_inside > 0;
-    r.render_forward(camera, st.render, raster::channel_rgb);
+    // Supersampled (a render camera larger than the image): the losses see the render's box
+    // average, as in Trainer's CPU iteration (render/supersample.h).
+    const int RW = render_camera.width, RH = render_camera.height;
+    const bool supersampled = RW != W || RH != H;
+    r.render_forward(render_camera, st.render, raster::channel_rgb);
     const raster::CudaOutputView out = r.device_outputs();
-    const size_t pixels = size_t(W) * size_t(H);
+    const size_t pixels = size_t(W) * size_t(H), render_pixels = size_t(RW) * size_t(RH);
+    const float* rgb = out.rgb;
+    const float* trans = out.transmittance;
+    if (supersampled) {
+        m->low_rgb.resize(pixels * 3);
+        cuda::area_downsample(out.rgb, RW, RH, 3, m->low_rgb.data(), W, H, s);
+        rgb = m->low_rgb.data();
+        if (t_losses) {
+            m->low_T.resize(pixels);
+            cuda::area_downsample(out.transmittance, RW, RH, 1, m->low_T.data(), W, H, s);
+            trans = m->low_T.data();
+        }
+    }
     m->dL_drgb.resize(pixels * 3);
     m->dL_drgb.zero(s);
     const float* target = m->images[size_t(view)].data();
     TrainStepResult result;
-    result.mse = cuda::mse(out.rgb, target, W, H, 3, m->dL_drgb.data(), 1.0, nullptr, s);
+    result.mse = cuda::mse(rgb, target, W, H, 3, m->dL_drgb.data(), 1.0, nullptr, s);
     result.total = result.mse;
     if (st.lambda_ssim > 0 && W >= 11 && H >= 11)
-        result.total += st.lambda_ssim * cuda::ssim_loss(out.rgb, target, W, H, 3, m->dL_drgb.data(), st.lambda_ssim, s);
+        result.total += st.lambda_ssim * cuda::ssim_loss(rgb, target, W, H, 3, m->dL_drgb.data(), st.lambda_ssim, s);
     if (t_losses) {
         m->dL_dT.resize(pixels);
         m->scalar.resize(1);
         m->scalar.zero(s);
-        transmittance_loss_kernel<<<blocks_for(pixels), kThreads, 0, s>>>(out.transmittance, pixels, st.lambda_t_concentrate,
+        transmittance_loss_kernel<<<blocks_for(pixels), kThreads, 0, s>>>(trans, pixels, st.lambda_t_concentrate,
                                                                           st.lambda_t_inside, m->dL_dT.data(), m->scalar.data());
         LANGSVR_CUDA_CHECK_LAUNCH("transmittance_loss_kernel", s);
         double t_total = 0;
@@ -152,6 +170,19 @@ TrainStepResult CudaTrainStep::step(int view, const Camera& camera, const TrainS
     dL.rgb = m->dL_drgb.data();
     dL.transmittance = t_losses ? m->dL_dT.data() : nullptr;
     dL.target_rgb = target;
+    if (supersampled) {
+        m->hi_dL_drgb.resize(render_pixels * 3);
+        cuda::area_downsample_adjoint(m->dL_drgb.data(), W, H, 3, m->hi_dL_drgb.data(), RW, RH, s);
+        dL.rgb = m->hi_dL_drgb.data();
+        if (t_losses) {
+            m->hi_dL_dT.resize(render_pixels);
+            cuda::area_downsample_adjoint(m->dL_dT.data(), W, H, 1, m->hi_dL_dT.data(), RW, RH, s);
+            dL.transmittance = m->hi_dL_dT.data();
+        }
+        m->hi_target.resize(render_pixels * 3);
+        cuda::nearest_upsample(target, W, H, 3, m->hi_target.data(), RW, RH, s);
+        dL.target_rgb = m->hi_target.data();
+    }
     r.render_backward_device(st.render, dL, raster::grad_density | raster::grad_sh | raster::grad_priority);
 
     const raster::CudaSceneView scene = r.device_scene();

@@ -54,7 +54,10 @@ public:
     /// Uploads Adam moments (sizes of the groups; empty vectors restart that group).
     void set_moments(const optim::AdamState& density, const optim::AdamState& sh0, const optim::AdamState& shs);
 
-    TrainStepResult step(int view, const Camera& camera, const TrainStepSettings& settings);
+    /// One iteration on training view `view`, rendered with `render_camera`: the view's camera,
+    /// or a supersampled copy of it (render/supersample.h), whose render the losses see
+    /// box-averaged to the image's size.
+    TrainStepResult step(int view, const Camera& render_camera, const TrainStepSettings& settings);
 
     void download_params(std::vector<float>& density, std::vector<float>& sh) const;
     /// ADDS the priority accumulated since set_scene into `priority` [N] and zeroes it on the device.

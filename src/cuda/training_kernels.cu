@@ -12,6 +12,7 @@
 #include "block_reduce.cuh"
 #include "device_buffer.h"
 #include "langsvr/loss/ssim_math.h"
+#include "langsvr/render/area_resample.h"
 #include "langsvr/train/training_kernels_cuda.h"
 
 namespace langsvr::cuda {
@@ -277,6 +278,56 @@ void adam_step(float* params, const float* grads, size_t rows, size_t stride, si
     adam_kernel<<<blocks_for(rows * cols), kThreads, 0, s>>>(params, grads, m, v, rows, stride, col_begin, cols, float(st.beta1),
                                                              float(st.beta2), float(st.lr / bc1), float(1.0 / std::sqrt(bc2)), float(st.eps));
     LANGSVR_CUDA_CHECK_LAUNCH("adam_kernel", s);
+}
+
+namespace {
+
+__global__ void area_downsample_kernel(const float* __restrict__ src, int W, int H, int C, float* __restrict__ dst, int w, int h) {
+    const int i = int(blockIdx.x * blockDim.x + threadIdx.x);
+    if (i >= w * h) return;
+    raster::area_average_pixel(src, W, H, C, w, h, i % w, i / w, dst + size_t(i) * size_t(C));
+}
+
+__global__ void area_adjoint_kernel(const float* __restrict__ g_dst, int w, int h, int C, float* __restrict__ g_src, int W, int H) {
+    const int i = int(blockIdx.x * blockDim.x + threadIdx.x);
+    if (i >= W * H) return;
+    raster::area_adjoint_pixel(g_dst, w, h, C, W, H, i % W, i / W, g_src + size_t(i) * size_t(C));
+}
+
+__global__ void nearest_upsample_kernel(const float* __restrict__ src, int w, int h, int C, float* __restrict__ dst, int W, int H) {
+    const int i = int(blockIdx.x * blockDim.x + threadIdx.x);
+    if (i >= W * H) return;
+    const int x = i % W, y = i / W;
+    const float* p = src + (size_t(raster::area_parent(y, H, h)) * size_t(w) + size_t(raster::area_parent(x, W, w))) * size_t(C);
+    for (int c = 0; c < C; ++c) dst[size_t(i) * size_t(C) + c] = p[c];
+}
+
+void check_sizes(const char* what, int W, int H, int w, int h, int C) {
+    if (W <= 0 || H <= 0 || w <= 0 || h <= 0 || C <= 0 || w > W || h > H)
+        throw Error(Status::invalid_argument, std::string("cuda::") + what + ": bad sizes (the small image must fit in the large one)");
+}
+
+}  // namespace
+
+void area_downsample(const float* src, int W, int H, int C, float* dst, int w, int h, void* stream) {
+    check_sizes("area_downsample", W, H, w, h, C);
+    const cudaStream_t s = as_stream(stream);
+    area_downsample_kernel<<<blocks_for(size_t(w) * size_t(h)), kThreads, 0, s>>>(src, W, H, C, dst, w, h);
+    LANGSVR_CUDA_CHECK_LAUNCH("area_downsample_kernel", s);
+}
+
+void area_downsample_adjoint(const float* g_dst, int w, int h, int C, float* g_src, int W, int H, void* stream) {
+    check_sizes("area_downsample_adjoint", W, H, w, h, C);
+    const cudaStream_t s = as_stream(stream);
+    area_adjoint_kernel<<<blocks_for(size_t(W) * size_t(H)), kThreads, 0, s>>>(g_dst, w, h, C, g_src, W, H);
+    LANGSVR_CUDA_CHECK_LAUNCH("area_adjoint_kernel", s);
+}
+
+void nearest_upsample(const float* src, int w, int h, int C, float* dst, int W, int H, void* stream) {
+    check_sizes("nearest_upsample", W, H, w, h, C);
+    const cudaStream_t s = as_stream(stream);
+    nearest_upsample_kernel<<<blocks_for(size_t(W) * size_t(H)), kThreads, 0, s>>>(src, w, h, C, dst, W, H);
+    LANGSVR_CUDA_CHECK_LAUNCH("nearest_upsample_kernel", s);
 }
 
 }  // namespace langsvr::cuda

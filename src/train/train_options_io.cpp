@@ -76,6 +76,8 @@ const std::vector<Field>& fields() {
         LANGSVR_FIELD("prune_threshold_end", o.prune_threshold_end),
         LANGSVR_FIELD("subdivide_fraction", o.subdivide_fraction),
         LANGSVR_FIELD("subdivide_min_pixels", o.subdivide_min_pixels),
+        LANGSVR_FIELD("supersample_max", o.supersample_max),
+        LANGSVR_FIELD("supersample_from", o.supersample_from),
         LANGSVR_FIELD("subdivide_all_first", o.subdivide_all_first),
         LANGSVR_FIELD("max_voxels", o.max_voxels),
         LANGSVR_FIELD("memory_budget_bytes", o.memory_budget_bytes),

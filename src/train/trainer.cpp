@@ -20,6 +20,7 @@
 #include "langsvr/loss/language_losses.h"
 #include "langsvr/loss/metrics.h"
 #include "langsvr/query/scene_query.h"
+#include "langsvr/render/supersample.h"
 #include "langsvr/train/train_options_io.h"
 #include "langsvr/util/parallel.h"
 #include "langsvr/util/system_info.h"
@@ -46,6 +47,8 @@ void validate_options(const TrainOptions& o) {
     if (o.iterations < 1) bad(fmt::format("iterations must be >= 1 (got {})", o.iterations));
     if (o.backend != "cpu" && o.backend != "cuda") bad(fmt::format("backend '{}' is not cpu or cuda", o.backend));
     if (o.cuda_device < 0) bad(fmt::format("cuda_device must be >= 0 (got {})", o.cuda_device));
+    if (!(o.supersample_max >= 1.0 && o.supersample_max <= 4.0)) bad(fmt::format("supersample_max {} is outside [1, 4]", o.supersample_max));
+    if (!(o.supersample_from >= 0.0 && o.supersample_from <= 1.0)) bad(fmt::format("supersample_from {} is outside [0, 1]", o.supersample_from));
     if (o.init_level < 1 || o.init_level > 9) bad(fmt::format("init_level {} out of range 1..9", o.init_level));
     if (o.adapt_every < 1) bad("adapt_every must be >= 1");
     if (o.sh_degree_start < 0 || o.sh_degree_start > 3) bad("sh_degree_start out of range 0..3");
@@ -417,8 +420,6 @@ uint32_t Trainer::next_view() {
 double Trainer::cpu_iteration(uint32_t view_index, const raster::RenderSettings& settings, bool use_language, bool lifting, int it,
                               double& mse) {
     const View& view = m_dataset.train[view_index];
-    raster::RenderResult<float> fwd;
-    fwd.keep_hits = true;  // the backward pass follows at once
     const raster::SceneParams<float> params = params_of(m_scene);
     const bool use_depth = m_options.lambda_depth_prior > 0 && view.depth_prior.width == view.camera.width &&
                            view.depth_prior.height == view.camera.height && view.depth_prior.channels == 1;
@@ -427,10 +428,17 @@ double Trainer::cpu_iteration(uint32_t view_index, const raster::RenderSettings&
     const uint32_t channels = raster::channel_rgb | (use_depth ? raster::channel_depth : 0u) |
                               (use_depth_normal ? raster::channel_normal | raster::channel_median_depth : 0u) |
                               (use_language ? raster::channel_feature | raster::channel_confidence : 0u);
-    raster::render_forward(m_scene.grid, params, view.camera, settings, channels, fwd);
+    const int W = view.camera.width, H = view.camera.height;
+    const Camera render_camera = raster::supersampled_camera(view.camera, supersample_factor(it));
+    const bool supersampled = render_camera.width != W || render_camera.height != H;
+    raster::RenderResult<float> rendered;
+    rendered.keep_hits = true;  // the backward pass follows at once
+    raster::render_forward(m_scene.grid, params, render_camera, settings, channels, rendered);
+    // The losses see photo-sized maps: the render, or its box average when supersampled.
+    const raster::RenderResult<float> averaged = supersampled ? raster::downsample_channels(rendered, W, H) : raster::RenderResult<float>{};
+    const raster::RenderResult<float>& fwd = supersampled ? averaged : rendered;
 
     // Photometric loss and its gradient.
-    const int W = view.camera.width, H = view.camera.height;
     const size_t pixels = size_t(W) * H;
     const std::vector<float> target = to_float_rgb(view.image);
     // With feature modulation the image loss sees m_m and the language loss m_f (LangSVR);
@@ -531,7 +539,13 @@ double Trainer::cpu_iteration(uint32_t view_index, const raster::RenderSettings&
         grads.confidence = m_grad_confidence.data();
     }
     grads.priority = m_state.priority.data();
-    raster::render_backward(m_scene.grid, params, view.camera, settings, fwd, dL, grads);
+    if (supersampled) {
+        const raster::SupersampledGradients hi =
+            raster::upsample_gradients(dL, W, H, rendered.feature_dim, render_camera.width, render_camera.height);
+        raster::render_backward(m_scene.grid, params, render_camera, settings, rendered, hi.view(), grads);
+    } else {
+        raster::render_backward(m_scene.grid, params, render_camera, settings, rendered, dL, grads);
+    }
 
     const double lr_scale = it > int(m_options.lr_decay_at * m_options.iterations) ? 0.1 : 1.0;
     optim::AdamSettings adam;
@@ -564,6 +578,17 @@ double Trainer::cpu_iteration(uint32_t view_index, const raster::RenderSettings&
     return total;
 }
 
+double Trainer::supersample_factor(int it) const {
+    if (!(m_options.supersample_max > 1.0) || it <= int(m_options.supersample_from * m_options.iterations)) return 1.0;
+    // splitmix64 of (seed, iteration): the same factor for an iteration however the run got there.
+    uint64_t z = m_options.seed * 0x9E3779B97F4A7C15ull + uint64_t(it) * 0xD1B54A32D192ED03ull;
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    z ^= z >> 31;
+    const double u = double(z >> 11) * 0x1.0p-53;  // [0, 1)
+    return 1.0 + u * (m_options.supersample_max - 1.0);
+}
+
 double Trainer::gpu_iteration(uint32_t view_index, const raster::RenderSettings& settings, int it, double& mse) {
     sync_device();
     const double lr_scale = it > int(m_options.lr_decay_at * m_options.iterations) ? 0.1 : 1.0;
@@ -576,7 +601,8 @@ double Trainer::gpu_iteration(uint32_t view_index, const raster::RenderSettings&
     g.lr_sh0 = m_options.lr_sh0 * lr_scale;
     g.lr_shs = m_options.lr_shs * lr_scale;
     g.update_shs = m_scene.active_sh_degree > 0;
-    const cuda::TrainStepResult r = m_gpu->step(int(view_index), m_dataset.train[view_index].camera, g);
+    const Camera render_camera = raster::supersampled_camera(m_dataset.train[view_index].camera, supersample_factor(it));
+    const cuda::TrainStepResult r = m_gpu->step(int(view_index), render_camera, g);
     m_host_stale = true;
     mse = r.mse;
     return r.total;

@@ -103,6 +103,11 @@ struct TrainOptions {
     double lr_sh0 = 0.01;
     double lr_shs = 0.00025;
     double lr_decay_at = 0.95;     ///< fraction of the run where all rates drop x0.1
+    /// Supersampled training (SVRaster's ss): after supersample_from of the run each iteration
+    /// renders its view at a factor drawn uniformly from [1, supersample_max], and the losses
+    /// see the render box-averaged back to the photo's size (render/supersample.h). 1: off.
+    double supersample_max = 1.0;
+    double supersample_from = 0.05;
     // Loss weights
     double lambda_ssim = 0.02;
     double lambda_t_concentrate = 0;  ///< mean(T^2 (1-T)^2): pushes pixels to fully on/off (objects on a background)
@@ -259,6 +264,9 @@ private:
     void adapt_structure(TrainProgress* progress);
     uint32_t next_view();
     /// One iteration's losses, backward pass and Adam steps; return the loss, set mse.
+    /// The supersampling factor of iteration it (1 when off): a hash of the seed and the
+    /// iteration, so resumed runs draw the same factors.
+    double supersample_factor(int it) const;
     double cpu_iteration(uint32_t view_index, const raster::RenderSettings& settings, bool use_language, bool lifting, int it,
                          double& mse);
     double gpu_iteration(uint32_t view_index, const raster::RenderSettings& settings, int it, double& mse);

@@ -38,4 +38,12 @@ double ssim_loss(const float* pred, const float* target, int width, int height, 
 void adam_step(float* params, const float* grads, size_t rows, size_t stride, size_t col_begin, size_t col_end, float* m, float* v,
                int64_t step, const optim::AdamSettings& settings, void* stream);
 
+/// Supersampled training (render/area_resample.h, per pixel the same code as the CPU): the box
+/// average of a W x H x C device image into w x h x C ...
+void area_downsample(const float* src, int W, int H, int channels, float* dst, int w, int h, void* stream);
+/// ... its adjoint, g_dst (w x h x C) into g_src (W x H x C, overwritten) ...
+void area_downsample_adjoint(const float* g_dst, int w, int h, int channels, float* g_src, int W, int H, void* stream);
+/// ... and the w x h image at W x H, each pixel taking the one that holds its centre.
+void nearest_upsample(const float* src, int w, int h, int channels, float* dst, int W, int H, void* stream);
+
 }  // namespace langsvr::cuda

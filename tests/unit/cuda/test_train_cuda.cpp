@@ -43,6 +43,12 @@ TEST_CASE("CUDA trainer: the same run as the CPU trainer, within fp32 noise") {
     TrainOptions o = test::tiny_train_options(40);
     o.feature_dim = 0;
     o.lambda_ssim = 0.05;
+    SUBCASE("at the photos' size") {}
+    SUBCASE("supersampled") {
+        o.supersample_max = 1.5;
+        o.supersample_from = 0.1;
+        o.lambda_t_concentrate = 0.1;  // the transmittance term's averaged path too
+    }
     const Run cpu = train(o);
     o.backend = "cuda";
     const Run gpu = train(o);

@@ -11,6 +11,7 @@
 #include "cuda_test_util.h"
 #include "langsvr/loss/image_losses.h"
 #include "langsvr/optim/adam.h"
+#include "langsvr/render/supersample.h"
 #include "langsvr/train/training_kernels_cuda.h"
 
 #if defined(LANGSVR_HAS_CUDA)
@@ -149,5 +150,41 @@ TEST_CASE("CUDA training kernels: the Adam step is bit-equal to the CPU's over s
         LANGSVR_CHECK_ERROR_CONTAINS(cuda::adam_step(dp.ptr, dp.ptr, r, g.stride, g.begin, g.end, dm.ptr, dv.ptr, 0, settings, nullptr),
                                      "step must be >= 1");
     }
+#endif
+}
+
+TEST_CASE("CUDA training kernels: the supersampling box average, its adjoint and the target upsample equal the CPU's") {
+    if (!gpu_or_skip()) return;
+#if defined(LANGSVR_HAS_CUDA)
+    std::mt19937_64 rng(std::random_device{}());
+    for (const std::array<int, 5> s : {std::array<int, 5>{600, 450, 400, 300, 3}, std::array<int, 5>{37, 29, 25, 20, 1},
+                                       std::array<int, 5>{18, 14, 18, 14, 3}, std::array<int, 5>{101, 7, 80, 5, 4}}) {
+        const int W = s[0], H = s[1], w = s[2], h = s[3], C = s[4];
+        INFO(W << "x" << H << " -> " << w << "x" << h << " x" << C);
+        const std::vector<float> hi = uniform(rng, size_t(W) * H * C, -1, 2), g_lo = uniform(rng, size_t(w) * h * C, -1, 1);
+        // The CPU reference: render/supersample.cpp's per-pixel functions.
+        raster::RenderResult<float> r;
+        r.width = W;
+        r.height = H;
+        r.feature_dim = C;
+        r.feature = hi;
+        const raster::RenderResult<float> lo = raster::downsample_channels(r, w, h);
+        raster::OutputGradients<float> g;
+        g.feature = g_lo.data();
+        g.target_rgb = C == 3 ? g_lo.data() : nullptr;
+        const raster::SupersampledGradients up = raster::upsample_gradients(g, w, h, C, W, H);
+
+        const DeviceCopy d_hi(hi), d_glo(g_lo), d_lo(std::vector<float>(g_lo.size())), d_ghi(std::vector<float>(hi.size()));
+        cuda::area_downsample(d_hi.ptr, W, H, C, d_lo.ptr, w, h, nullptr);
+        CHECK(d_lo.host() == lo.feature);
+        cuda::area_downsample_adjoint(d_glo.ptr, w, h, C, d_ghi.ptr, W, H, nullptr);
+        CHECK(d_ghi.host() == up.feature);
+        if (C == 3) {
+            cuda::nearest_upsample(d_glo.ptr, w, h, C, d_ghi.ptr, W, H, nullptr);
+            CHECK(d_ghi.host() == up.target_rgb);
+        }
+    }
+    const DeviceCopy one(std::vector<float>(12));
+    CHECK_THROWS_AS(cuda::area_downsample(one.ptr, 2, 2, 3, one.ptr, 3, 2, nullptr), Error);
 #endif
 }

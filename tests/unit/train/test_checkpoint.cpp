@@ -53,7 +53,10 @@ std::string try_load(Trainer& t, const std::string& path) {
 
 TEST_CASE("train 40 == train 20, checkpoint, fresh trainer, resume, train 20 (bit for bit)") {
     const Dataset& data = tiny_dataset();
-    const TrainOptions o = tiny_train_options(40, 5);
+    TrainOptions o = tiny_train_options(40, 5);
+    // Supersampled iterations draw their factor from (seed, iteration): a resumed run draws the same.
+    SUBCASE("plain") {}
+    SUBCASE("supersampled") { o.supersample_max = 1.5; }
     Trainer full(data, o);
     full.run();
     REQUIRE(full.state().iteration == 40);
