@@ -299,7 +299,7 @@ int run(int argc, char** argv) {
         {"eval_supersampled", eval_ss},
         {"eval_curve", curve},
         {"stages", stages},
-        {"options", train_options_to_json(o)},
+        {"options", train_options_to_json(trainer.options())},  // as resolved by the Trainer (supersample_max)
         {"psnr", data.test.empty() ? nlohmann::json(nullptr) : nlohmann::json(e.psnr)},
         {"ssim", data.test.empty() ? nlohmann::json(nullptr) : nlohmann::json(e.ssim)},
         {"initial_voxels", initial_voxels},

@@ -47,7 +47,8 @@ void validate_options(const TrainOptions& o) {
     if (o.iterations < 1) bad(fmt::format("iterations must be >= 1 (got {})", o.iterations));
     if (o.backend != "cpu" && o.backend != "cuda") bad(fmt::format("backend '{}' is not cpu or cuda", o.backend));
     if (o.cuda_device < 0) bad(fmt::format("cuda_device must be >= 0 (got {})", o.cuda_device));
-    if (!(o.supersample_max >= 1.0 && o.supersample_max <= 4.0)) bad(fmt::format("supersample_max {} is outside [1, 4]", o.supersample_max));
+    if (!(o.supersample_max == 0.0 || (o.supersample_max >= 1.0 && o.supersample_max <= 4.0)))
+        bad(fmt::format("supersample_max {} is not 0 (automatic) or in [1, 4]", o.supersample_max));
     if (!(o.supersample_from >= 0.0 && o.supersample_from <= 1.0)) bad(fmt::format("supersample_from {} is outside [0, 1]", o.supersample_from));
     if (o.init_level < 1 || o.init_level > 9) bad(fmt::format("init_level {} out of range 1..9", o.init_level));
     if (o.adapt_every < 1) bad("adapt_every must be >= 1");
@@ -130,6 +131,7 @@ TrainingMemoryEstimate training_memory_estimate(int feature_channels, int thread
 
 Trainer::Trainer(const Dataset& dataset, const TrainOptions& options) : m_dataset(dataset), m_options(options) {
     validate_options(options);
+    if (m_options.supersample_max == 0.0) m_options.supersample_max = m_options.backend == "cuda" ? 1.5 : 1.0;
     if (dataset.train.empty()) throw Error(Status::invalid_argument, fmt::format("{}: dataset has no training views", dataset.source));
     for (const View& v : dataset.train) {
         if (v.image.width != v.camera.width || v.image.height != v.camera.height || v.image.channels != 3)

@@ -105,8 +105,10 @@ struct TrainOptions {
     double lr_decay_at = 0.95;     ///< fraction of the run where all rates drop x0.1
     /// Supersampled training (SVRaster's ss): after supersample_from of the run each iteration
     /// renders its view at a factor drawn uniformly from [1, supersample_max], and the losses
-    /// see the render box-averaged back to the photo's size (render/supersample.h). 1: off.
-    double supersample_max = 1.0;
+    /// see the render box-averaged back to the photo's size (render/supersample.h). 1: off;
+    /// 0 (default): 1.5 with backend "cuda" (lego-400 +1.7 dB held-out, docs/benchmarks.md), 1 on
+    /// the CPU (where it would cost ~1.6x the time). The Trainer's options() hold the value used.
+    double supersample_max = 0.0;
     double supersample_from = 0.05;
     // Loss weights
     double lambda_ssim = 0.02;

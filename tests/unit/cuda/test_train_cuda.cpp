@@ -43,7 +43,7 @@ TEST_CASE("CUDA trainer: the same run as the CPU trainer, within fp32 noise") {
     TrainOptions o = test::tiny_train_options(40);
     o.feature_dim = 0;
     o.lambda_ssim = 0.05;
-    SUBCASE("at the photos' size") {}
+    SUBCASE("at the photos' size") { o.supersample_max = 1.0; }
     SUBCASE("supersampled") {
         o.supersample_max = 1.5;
         o.supersample_from = 0.1;
