@@ -93,7 +93,7 @@ typedef struct langsvr_context_options {
      *  context created (or the first work done): later contexts asking for another count keep
      *  the fixed one and send a warning to their log. */
     int32_t num_threads;
-    int32_t cuda_device;    /**< -1: the current device */
+    int32_t cuda_device;    /**< the GPU of the CUDA backend; -1: device 0 */
     /** Receives the messages of failed calls on this context and its scenes (scene load and
      *  save, rendering, queries, training) and informational messages; may be NULL. Called from
      *  the thread that made the call. */
