@@ -25,14 +25,21 @@ raster::CudaRasterizer& gpu_rasterizer(const langsvr_scene& scene) {
 void render_scene(const langsvr_scene& scene, const Camera& camera, uint32_t channels, raster::RenderResult<float>& out) {
     const VoxelScene& vs = scene.scene.voxels;
     const raster::RenderSettings settings = render_settings_for(vs);
-    if (!on_gpu(scene)) {
-        raster::render_forward(vs.grid, params_of(vs), camera, settings, channels, out);
-        return;
+    if (on_gpu(scene)) {
+        try {
+            std::lock_guard<std::mutex> lock(scene.gpu_mutex);
+            raster::CudaRasterizer& gpu = gpu_rasterizer(scene);
+            gpu.render_forward(camera, settings, channels);
+            gpu.download(out);
+            return;
+        } catch (const Error& e) {
+            // What only the GPU cannot do (more than 65536 tiles, more shared memory than the
+            // device has): a context that chose the GPU by itself renders it on the CPU.
+            if (e.status() != Status::unsupported || scene.context->backend_asked) throw;
+            out = raster::RenderResult<float>{};
+        }
     }
-    std::lock_guard<std::mutex> lock(scene.gpu_mutex);
-    raster::CudaRasterizer& gpu = gpu_rasterizer(scene);
-    gpu.render_forward(camera, settings, channels);
-    gpu.download(out);
+    raster::render_forward(vs.grid, params_of(vs), camera, settings, channels, out);
 }
 
 query::SceneQueryResult answer_query(const langsvr_scene& scene, const query::QueryEmbeddings& embeddings,

@@ -1,6 +1,7 @@
 // SPDX-License-Identifier: Apache-2.0
 // Training a scene from a dataset.
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 
 #include <filesystem>
 #include <string_view>
@@ -117,20 +118,20 @@ LANGSVR_API langsvr_status langsvr_train(langsvr_scene** out, langsvr_context* c
         backend_overridden |= std::string_view(o.overrides[i]).starts_with("backend=");
     }
     // The CUDA trainer trains the RGB path only. A context that chose the GPU by itself (AUTO)
-    // trains anything else on the CPU and says so; one told to use CUDA fails, naming the options.
-    std::unique_ptr<Trainer> trainer_on;
-    try {
-        trainer_on = std::make_unique<Trainer>(data, t);
-    } catch (const Error& e) {
-        if (e.status() != Status::unsupported || t.backend != "cuda" || context->backend_asked || backend_overridden) throw;
-        if (context->log_fn) {
-            const std::string msg = fmt::format("langsvr_train: training on the CPU: {}", e.what());
-            context->log_fn(context->log_payload, LANGSVR_LOG_WARNING, msg.c_str());
+    // trains anything else on the CPU and says so; one told to use CUDA fails in the Trainer,
+    // naming the options.
+    if (t.backend == "cuda" && !context->backend_asked && !backend_overridden) {
+        const std::vector<std::string> gaps = cuda_training_gaps(data, t);
+        if (!gaps.empty()) {
+            t.backend = "cpu";
+            if (context->log_fn) {
+                const std::string msg = fmt::format("langsvr_train: training on the CPU: the CUDA trainer does not train {}",
+                                                    fmt::join(gaps, ", "));
+                context->log_fn(context->log_payload, LANGSVR_LOG_WARNING, msg.c_str());
+            }
         }
-        t.backend = "cpu";
-        trainer_on = std::make_unique<Trainer>(data, t);
     }
-    Trainer& trainer = *trainer_on;
+    Trainer trainer(data, t);
     if (o.resume && o.checkpoint_path && std::filesystem::exists(o.checkpoint_path)) trainer.load_checkpoint(o.checkpoint_path);
     trainer.run([&](const TrainProgress& p) { return bridge.report("training", p); });
 

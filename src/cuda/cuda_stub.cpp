@@ -81,6 +81,11 @@ double ssim_loss(const float*, const float*, int, int, int, float*, double, void
 void adam_step(float*, const float*, size_t, size_t, size_t, size_t, float*, float*, int64_t, const optim::AdamSettings&, void*) {
     no_cuda_kernels("cuda::adam_step");
 }
+void area_downsample(const float*, int, int, int, float*, int, int, void*) { no_cuda_kernels("cuda::area_downsample"); }
+void area_downsample_adjoint(const float*, int, int, int, float*, int, int, void*) {
+    no_cuda_kernels("cuda::area_downsample_adjoint");
+}
+void nearest_upsample(const float*, int, int, int, float*, int, int, void*) { no_cuda_kernels("cuda::nearest_upsample"); }
 
 }  // namespace langsvr::cuda
 

@@ -179,9 +179,12 @@ TrainStepResult CudaTrainStep::step(int view, const Camera& render_camera, const
             cuda::area_downsample_adjoint(m->dL_dT.data(), W, H, 1, m->hi_dL_dT.data(), RW, RH, s);
             dL.transmittance = m->hi_dL_dT.data();
         }
-        m->hi_target.resize(render_pixels * 3);
-        cuda::nearest_upsample(target, W, H, 3, m->hi_target.data(), RW, RH, s);
-        dL.target_rgb = m->hi_target.data();
+        dL.target_rgb = nullptr;  // read by colour concentration only
+        if (st.render.lambda_color_concentration > 0) {
+            m->hi_target.resize(render_pixels * 3);
+            cuda::nearest_upsample(target, W, H, 3, m->hi_target.data(), RW, RH, s);
+            dL.target_rgb = m->hi_target.data();
+        }
     }
     r.render_backward_device(st.render, dL, raster::grad_density | raster::grad_sh | raster::grad_priority);
 

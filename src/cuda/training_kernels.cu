@@ -283,27 +283,27 @@ void adam_step(float* params, const float* grads, size_t rows, size_t stride, si
 namespace {
 
 __global__ void area_downsample_kernel(const float* __restrict__ src, int W, int H, int C, float* __restrict__ dst, int w, int h) {
-    const int i = int(blockIdx.x * blockDim.x + threadIdx.x);
-    if (i >= w * h) return;
-    raster::area_average_pixel(src, W, H, C, w, h, i % w, i / w, dst + size_t(i) * size_t(C));
+    const size_t i = size_t(blockIdx.x) * blockDim.x + threadIdx.x;
+    if (i >= size_t(w) * size_t(h)) return;
+    raster::area_average_pixel(src, W, H, C, w, h, int(i % size_t(w)), int(i / size_t(w)), dst + i * size_t(C));
 }
 
 __global__ void area_adjoint_kernel(const float* __restrict__ g_dst, int w, int h, int C, float* __restrict__ g_src, int W, int H) {
-    const int i = int(blockIdx.x * blockDim.x + threadIdx.x);
-    if (i >= W * H) return;
-    raster::area_adjoint_pixel(g_dst, w, h, C, W, H, i % W, i / W, g_src + size_t(i) * size_t(C));
+    const size_t i = size_t(blockIdx.x) * blockDim.x + threadIdx.x;
+    if (i >= size_t(W) * size_t(H)) return;
+    raster::area_adjoint_pixel(g_dst, w, h, C, W, H, int(i % size_t(W)), int(i / size_t(W)), g_src + i * size_t(C));
 }
 
 __global__ void nearest_upsample_kernel(const float* __restrict__ src, int w, int h, int C, float* __restrict__ dst, int W, int H) {
-    const int i = int(blockIdx.x * blockDim.x + threadIdx.x);
-    if (i >= W * H) return;
-    const int x = i % W, y = i / W;
+    const size_t i = size_t(blockIdx.x) * blockDim.x + threadIdx.x;
+    if (i >= size_t(W) * size_t(H)) return;
+    const int x = int(i % size_t(W)), y = int(i / size_t(W));
     const float* p = src + (size_t(raster::area_parent(y, H, h)) * size_t(w) + size_t(raster::area_parent(x, W, w))) * size_t(C);
-    for (int c = 0; c < C; ++c) dst[size_t(i) * size_t(C) + c] = p[c];
+    for (int c = 0; c < C; ++c) dst[i * size_t(C) + c] = p[c];
 }
 
 void check_sizes(const char* what, int W, int H, int w, int h, int C) {
-    if (W <= 0 || H <= 0 || w <= 0 || h <= 0 || C <= 0 || w > W || h > H)
+    if (W <= 0 || H <= 0 || w <= 0 || h <= 0 || C <= 0 || w > W || h > H || W > 65535 || H > 65535)
         throw Error(Status::invalid_argument, std::string("cuda::") + what + ": bad sizes (the small image must fit in the large one)");
 }
 

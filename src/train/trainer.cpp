@@ -166,10 +166,7 @@ Trainer::~Trainer() = default;
 void Trainer::setup_gpu() {
     // What the GPU iteration implements: the RGB path (MSE, SSIM, the transmittance terms,
     // distortion and colour concentration inside the rasterizer's backward pass).
-    std::vector<std::string> unsupported;
-    if (m_language) unsupported.push_back("language features (set feature_dim=0)");
-    if (m_options.lambda_depth_prior > 0) unsupported.push_back("lambda_depth_prior");
-    if (m_options.lambda_depth_normal > 0) unsupported.push_back("lambda_depth_normal");
+    const std::vector<std::string> unsupported = cuda_training_gaps(m_dataset, m_options);
     if (!unsupported.empty())
         throw Error(Status::unsupported, fmt::format("{}: the CUDA trainer trains RGB only; these options need backend=cpu: {}",
                                                      m_dataset.source, fmt::join(unsupported, ", ")));
@@ -204,6 +201,17 @@ void Trainer::add_host_time(const char* name, Clock::time_point start) {
     add_stage_time(m_host_stages, name, std::chrono::duration<double, std::milli>(Clock::now() - start).count());
 }
 
+std::vector<std::string> cuda_training_gaps(const Dataset& dataset, const TrainOptions& options) {
+    std::vector<std::string> gaps;
+    // setup_language's condition: features on every training view, and feature_dim > 0.
+    const bool language = options.feature_dim > 0 && !dataset.train.empty() &&
+                          std::all_of(dataset.train.begin(), dataset.train.end(), [](const View& v) { return v.language.has_value(); });
+    if (language) gaps.push_back("language features (set feature_dim=0)");
+    if (options.lambda_depth_prior > 0) gaps.push_back("lambda_depth_prior");
+    if (options.lambda_depth_normal > 0) gaps.push_back("lambda_depth_normal");
+    return gaps;
+}
+
 std::string Trainer::backend_description() const {
     return m_gpu ? "CUDA: " + m_gpu->device_name() : fmt::format("CPU, {} threads", num_threads());
 }
@@ -212,8 +220,11 @@ void Trainer::check_memory_budget(int feature_channels) const {
     uint64_t budget = m_options.memory_budget_bytes;
     if (budget == 0) budget = uint64_t(double(memory_info().available_bytes) * 0.9);
     if (budget == 0) return;  // available memory unknown
-    size_t largest = 0;
-    for (const Camera& c : m_train_cameras) largest = std::max(largest, size_t(c.width) * size_t(c.height));
+    size_t largest = 0;  // pixels of the largest render: supersampled ones are larger than the photo
+    for (const Camera& c : m_train_cameras) {
+        const Camera r = raster::supersampled_camera(c, m_options.supersample_max);
+        largest = std::max(largest, size_t(r.width) * size_t(r.height));
+    }
     const TrainingMemoryEstimate e = training_memory_estimate(feature_channels, num_threads(), largest);
     const size_t voxels = std::max(m_options.max_voxels, m_scene.num_voxels());
     if (e.bytes(voxels) <= budget) return;
@@ -431,7 +442,7 @@ double Trainer::cpu_iteration(uint32_t view_index, const raster::RenderSettings&
                               (use_depth_normal ? raster::channel_normal | raster::channel_median_depth : 0u) |
                               (use_language ? raster::channel_feature | raster::channel_confidence : 0u);
     const int W = view.camera.width, H = view.camera.height;
-    const Camera render_camera = raster::supersampled_camera(view.camera, supersample_factor(it));
+    const Camera render_camera = Trainer::render_camera(view.camera, it);
     const bool supersampled = render_camera.width != W || render_camera.height != H;
     raster::RenderResult<float> rendered;
     rendered.keep_hits = true;  // the backward pass follows at once
@@ -542,6 +553,7 @@ double Trainer::cpu_iteration(uint32_t view_index, const raster::RenderSettings&
     }
     grads.priority = m_state.priority.data();
     if (supersampled) {
+        if (!(settings.lambda_color_concentration > 0)) dL.target_rgb = nullptr;  // not read: not upsampled
         const raster::SupersampledGradients hi =
             raster::upsample_gradients(dL, W, H, rendered.feature_dim, render_camera.width, render_camera.height);
         raster::render_backward(m_scene.grid, params, render_camera, settings, rendered, hi.view(), grads);
@@ -591,6 +603,20 @@ double Trainer::supersample_factor(int it) const {
     return 1.0 + u * (m_options.supersample_max - 1.0);
 }
 
+Camera Trainer::render_camera(const Camera& camera, int it) const {
+    // The CUDA sort key holds 65536 tiles (render_forward refuses more); a supersampled render
+    // of a large photo shrinks its factor to stay within them, on both backends alike.
+    constexpr size_t kMaxTiles = size_t(1) << 16;
+    const auto tiles = [](const Camera& c) {
+        return size_t((c.width + raster::kTileSize - 1) / raster::kTileSize) * size_t((c.height + raster::kTileSize - 1) / raster::kTileSize);
+    };
+    for (double f = supersample_factor(it); f > 1.0; f = std::max(1.0, f - 0.01)) {
+        const Camera c = raster::supersampled_camera(camera, f);
+        if (tiles(c) <= kMaxTiles) return c;
+    }
+    return camera;
+}
+
 double Trainer::gpu_iteration(uint32_t view_index, const raster::RenderSettings& settings, int it, double& mse) {
     sync_device();
     const double lr_scale = it > int(m_options.lr_decay_at * m_options.iterations) ? 0.1 : 1.0;
@@ -603,8 +629,7 @@ double Trainer::gpu_iteration(uint32_t view_index, const raster::RenderSettings&
     g.lr_sh0 = m_options.lr_sh0 * lr_scale;
     g.lr_shs = m_options.lr_shs * lr_scale;
     g.update_shs = m_scene.active_sh_degree > 0;
-    const Camera render_camera = raster::supersampled_camera(m_dataset.train[view_index].camera, supersample_factor(it));
-    const cuda::TrainStepResult r = m_gpu->step(int(view_index), render_camera, g);
+    const cuda::TrainStepResult r = m_gpu->step(int(view_index), render_camera(m_dataset.train[view_index].camera, it), g);
     m_host_stale = true;
     mse = r.mse;
     return r.total;
@@ -804,10 +829,7 @@ EvalResult evaluate_renders(const std::vector<View>& views, const std::function<
     for (const View& v : views) {
         const Camera& cam = v.camera;
         const ImageF rendered =
-            supersample == 1.0
-                ? render(cam)
-                : resize_area(render(cam.resized(int(std::lround(cam.width * supersample)), int(std::lround(cam.height * supersample)))),
-                              cam.width, cam.height);
+            supersample == 1.0 ? render(cam) : resize_area(render(raster::supersampled_camera(cam, supersample)), cam.width, cam.height);
         const ImageF target = to_image_float(v.image);
         out.psnr += loss::psnr(rendered, target);
         out.ssim += loss::ssim(rendered, target);

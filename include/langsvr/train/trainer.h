@@ -265,10 +265,13 @@ private:
                          std::vector<float>& dL_dconfidence);
     void adapt_structure(TrainProgress* progress);
     uint32_t next_view();
-    /// One iteration's losses, backward pass and Adam steps; return the loss, set mse.
     /// The supersampling factor of iteration it (1 when off): a hash of the seed and the
     /// iteration, so resumed runs draw the same factors.
     double supersample_factor(int it) const;
+    /// The camera iteration it renders `camera` with: supersampled by supersample_factor(it),
+    /// less where the render would exceed the CUDA rasterizer's tile limit.
+    Camera render_camera(const Camera& camera, int it) const;
+    /// One iteration's losses, backward pass and Adam steps; return the loss, set mse.
     double cpu_iteration(uint32_t view_index, const raster::RenderSettings& settings, bool use_language, bool lifting, int it,
                          double& mse);
     double gpu_iteration(uint32_t view_index, const raster::RenderSettings& settings, int it, double& mse);
@@ -301,6 +304,10 @@ private:
     bool m_profiling = false;
     std::vector<StageTime> m_host_stages;
 };
+
+/// Why the CUDA trainer cannot train `options` on `dataset` (the options it lacks, named), or
+/// empty when it can: the RGB path only, no language features, depth prior or depth-normal term.
+std::vector<std::string> cuda_training_gaps(const Dataset& dataset, const TrainOptions& options);
 
 /// Reads only the scene stored in a training checkpoint (for rendering and evaluation).
 VoxelScene read_checkpoint_scene(const std::string& path);
