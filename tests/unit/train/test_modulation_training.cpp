@@ -158,3 +158,33 @@ TEST_CASE("modulation training: lambda_raw_rgb adds the raw render's MSE and kee
     bad.lambda_raw_rgb = -1;
     CHECK_THROWS_WITH_AS(Trainer(data, bad), doctest::Contains("lambda_raw_rgb"), Error);
 }
+
+TEST_CASE("supersampled training with every loss on (modulation, L_f, L_c, L_p, L_d, depth-normal): finite, learning, not the plain run") {
+    synth::SynthOptions so = tiny_synth_options(1, 48, 48);
+    so.geometry_feature_dim = 6;
+    const synth::SynthScene s = synth::make_synth_scene(so);
+    TrainOptions o = modulation_options(30);
+    o.lambda_pattern = 1.0;
+    o.lambda_depth_prior = 0.01;
+    o.depth_patch = 8;
+    o.lambda_depth_normal = 0.05;
+    o.depth_normal_from = 0.0;
+    TrainOptions plain = o;
+    plain.supersample_max = 1.0;
+    o.supersample_max = 1.5;
+    o.supersample_from = 0.0;  // every iteration
+    Trainer a(s.dataset, o), b(s.dataset, plain);
+    CHECK(a.options().supersample_max == 1.5);
+    std::vector<double> losses;
+    TrainProgress p;
+    while (a.step(&p)) {
+        REQUIRE(std::isfinite(p.loss));
+        losses.push_back(p.loss);
+    }
+    b.run();
+    REQUIRE(losses.size() == 30);
+    CHECK(losses.back() < losses.front());
+    for (float v : a.scene().fields.feature) REQUIRE(std::isfinite(v));
+    for (float v : a.scene().fields.density) REQUIRE(std::isfinite(v));
+    CHECK(a.scene().fields.density != b.scene().fields.density);
+}
