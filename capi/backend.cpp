@@ -22,6 +22,15 @@ raster::CudaRasterizer& gpu_rasterizer(const langsvr_scene& scene) {
 
 }  // namespace
 
+double scene_supersample(const Scene& scene) {
+    const nlohmann::json& m = scene.metadata;
+    if (!m.is_object() || !m.contains("training_options") || !m["training_options"].is_object()) return 1.0;
+    const nlohmann::json& o = m["training_options"];
+    if (!o.contains("supersample_max") || !o["supersample_max"].is_number()) return 1.0;
+    const double f = o["supersample_max"].get<double>();
+    return f > 1.0 && f <= 4.0 ? f : 1.0;  // anything else (0: unresolved, garbage) renders plainly
+}
+
 void render_scene(const langsvr_scene& scene, const Camera& camera, uint32_t channels, raster::RenderResult<float>& out) {
     const VoxelScene& vs = scene.scene.voxels;
     const raster::RenderSettings settings = render_settings_for(vs);

@@ -83,6 +83,9 @@ void init_versioned(T* out, uint32_t size, size_t min_size, const T& defaults, c
 Camera to_camera(const langsvr_camera& c);
 langsvr_camera from_camera(const Camera& c);
 
+/// The factor langsvr_render's supersample 0 means: the scene's training factor when it was
+/// trained supersampled (metadata "training_options"), else 1 (capi/backend.cpp).
+double scene_supersample(const Scene& scene);
 /// Renders raster channels of the scene with its context's backend (capi/backend.cpp).
 void render_scene(const langsvr_scene& scene, const Camera& camera, uint32_t channels, raster::RenderResult<float>& out);
 /// query::query_scene with the context's backend: on the GPU the feature render of the 2D answer

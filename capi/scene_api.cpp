@@ -9,6 +9,7 @@
 #include "langsvr/io/lsvr_file.h"
 #include "langsvr/loss/language_losses.h"
 #include "langsvr/render/scene_render.h"
+#include "langsvr/render/supersample.h"
 
 using namespace langsvr;
 
@@ -135,8 +136,17 @@ LANGSVR_API langsvr_status langsvr_render(const langsvr_scene* scene, const lang
     if (b.channels & LANGSVR_CHANNEL_FEATURE) channels |= raster::channel_feature;
     if (b.channels & LANGSVR_CHANNEL_CONFIDENCE) channels |= raster::channel_confidence;
     if (b.channels & LANGSVR_CHANNEL_MEDIAN_DEPTH) channels |= raster::channel_median_depth;
+    const double supersample = b.supersample == 0.0f ? capi::scene_supersample(scene->scene) : double(b.supersample);
+    LANGSVR_CHECK_ARG(supersample >= 1.0 && supersample <= 4.0, fmt::format("supersample {} is not 0 or in [1, 4]", b.supersample));
     raster::RenderResult<float> r;
-    capi::render_scene(*scene, cam, channels, r);
+    const Camera render_camera = raster::supersampled_camera(cam, supersample);
+    if (render_camera.width == cam.width && render_camera.height == cam.height) {
+        capi::render_scene(*scene, cam, channels, r);
+    } else {
+        raster::RenderResult<float> hi;
+        capi::render_scene(*scene, render_camera, channels, hi);
+        r = raster::downsample_channels(hi, cam.width, cam.height);
+    }
     const size_t pixels = size_t(cam.width) * cam.height;
     if (b.channels & LANGSVR_CHANNEL_RGB)
         for (size_t i = 0; i < pixels * 3; ++i) b.rgb[i] = std::clamp(r.rgb[i], 0.0f, 1.0f);

@@ -193,6 +193,11 @@ typedef struct langsvr_render_buffers {
      *  never does). Appended to the first layout: a caller built with the shorter struct still works
      *  but cannot ask for this channel. */
     float* median_depth;
+    /** Anti-aliasing: render at this multiple of the camera's size (in [1, 4]) and box-average
+     *  every channel down to it. 0 (what zeroed or shorter structs give): the scene's own, the
+     *  training's factor for scenes trained supersampled (the CUDA trainer's default, 1.5;
+     *  they look best rendered so), else 1. Appended after median_depth. */
+    float supersample;
 } langsvr_render_buffers;
 
 /** Renders `camera` into `buffers`. Thread safety: concurrent calls on one scene are safe. */

@@ -457,8 +457,9 @@ public:
     void render_into(const langsvr_camera& camera, const langsvr_render_buffers& buffers) const {
         check(langsvr_render(checked("Scene::render_into"), &camera, &buffers));
     }
-    /// Renders the LANGSVR_CHANNEL_* `channels` into new buffers.
-    Images render(const langsvr_camera& camera, uint32_t channels = LANGSVR_CHANNEL_RGB) const {
+    /// Renders the LANGSVR_CHANNEL_* `channels` into new buffers; `supersample` as in
+    /// langsvr_render_buffers (0: the scene's own factor).
+    Images render(const langsvr_camera& camera, uint32_t channels = LANGSVR_CHANNEL_RGB, float supersample = 0.0f) const {
         Images out;
         out.width = camera.width;
         out.height = camera.height;
@@ -479,6 +480,7 @@ public:
         b.confidence = take(LANGSVR_CHANNEL_CONFIDENCE, out.confidence, 1);
         b.alpha = take(LANGSVR_CHANNEL_ALPHA, out.alpha, 1);
         b.median_depth = take(LANGSVR_CHANNEL_MEDIAN_DEPTH, out.median_depth, 1);
+        b.supersample = supersample;
         render_into(camera, b);
         return out;
     }

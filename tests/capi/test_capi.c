@@ -674,6 +674,67 @@ static void test_round_trip_and_query(void) {
     free(alpha);
     free(median);
 
+    /* Supersampling: 2x is the 2x2 block average of the render at twice the size (depth and alpha:
+     * the channels the C ABI copies out unchanged); 0 is the scene's own factor, 1 for a scene
+     * trained on the CPU; factors outside [1, 4] are refused. */
+    {
+        langsvr_camera big = cam;
+        float *hi_depth, *hi_alpha, *ss_depth, *ss_alpha, *plain_depth;
+        int32_t px, py;
+        float worst = 0.0f;
+        big.width *= 2;
+        big.height *= 2;
+        big.fx *= 2;
+        big.fy *= 2;
+        big.cx *= 2;
+        big.cy *= 2;
+        hi_depth = (float*)calloc(pixels * 4, sizeof(float));
+        hi_alpha = (float*)calloc(pixels * 4, sizeof(float));
+        ss_depth = (float*)calloc(pixels, sizeof(float));
+        ss_alpha = (float*)calloc(pixels, sizeof(float));
+        plain_depth = (float*)calloc(pixels, sizeof(float));
+        REQUIRE(hi_depth && hi_alpha && ss_depth && ss_alpha && plain_depth);
+        memset(&rb, 0, sizeof rb);
+        rb.struct_size = sizeof rb;
+        rb.channels = LANGSVR_CHANNEL_DEPTH | LANGSVR_CHANNEL_ALPHA;
+        rb.depth = hi_depth;
+        rb.alpha = hi_alpha;
+        rb.supersample = 1.0f;
+        CHECK_OK(langsvr_render(scene, &big, &rb));
+        rb.depth = ss_depth;
+        rb.alpha = ss_alpha;
+        rb.supersample = 2.0f;
+        CHECK_OK(langsvr_render(scene, &cam, &rb));
+        for (py = 0; py < cam.height; ++py)
+            for (px = 0; px < cam.width; ++px) {
+                const size_t W2 = (size_t)big.width, o = (size_t)py * (size_t)cam.width + (size_t)px;
+                const size_t i = (size_t)(2 * py) * W2 + (size_t)(2 * px);
+                const float d = 0.25f * (hi_depth[i] + hi_depth[i + 1] + hi_depth[i + W2] + hi_depth[i + W2 + 1]);
+                const float al = 0.25f * (hi_alpha[i] + hi_alpha[i + 1] + hi_alpha[i + W2] + hi_alpha[i + W2 + 1]);
+                if (fabsf(d - ss_depth[o]) > worst) worst = fabsf(d - ss_depth[o]);
+                if (fabsf(al - ss_alpha[o]) > worst) worst = fabsf(al - ss_alpha[o]);
+            }
+        CHECK(worst <= 1e-5f);
+        rb.channels = LANGSVR_CHANNEL_DEPTH;
+        rb.depth = plain_depth;
+        rb.supersample = 0.0f;
+        CHECK_OK(langsvr_render(scene, &cam, &rb));
+        rb.depth = ss_depth;
+        rb.supersample = 1.0f;
+        CHECK_OK(langsvr_render(scene, &cam, &rb));
+        CHECK(memcmp(plain_depth, ss_depth, pixels * sizeof(float)) == 0);
+        rb.supersample = 0.5f;
+        CHECK_STATUS(langsvr_render(scene, &cam, &rb), LANGSVR_ERROR_INVALID_ARGUMENT);
+        CHECK(strstr(langsvr_last_error(), "supersample") != NULL);
+        rb.supersample = 5.0f;
+        CHECK_STATUS(langsvr_render(scene, &cam, &rb), LANGSVR_ERROR_INVALID_ARGUMENT);
+        free(hi_depth);
+        free(hi_alpha);
+        free(ss_depth);
+        free(ss_alpha);
+        free(plain_depth);
+    }
+
     /* Render argument checks. */
     memset(&rb, 0, sizeof rb);
     rb.struct_size = sizeof rb;

@@ -716,8 +716,14 @@ class Scene(_Handle):
         """All cameras stored in the scene."""
         return [self.camera(i) for i in range(self.info.num_cameras)]
 
-    def render(self, camera: Camera, channels: Union[str, Iterable[str]] = ("rgb",)) -> Dict[str, np.ndarray]:
+    def render(
+        self, camera: Camera, channels: Union[str, Iterable[str]] = ("rgb",), supersample: float = 0.0
+    ) -> Dict[str, np.ndarray]:
         """Renders `camera`; returns ``{channel: float32 array}``.
+
+        ``supersample`` renders at that multiple of the camera's size (1 to 4) and box-averages
+        down; 0 takes the scene's own factor (the training's, for scenes trained supersampled;
+        else 1).
 
         Channels (see :data:`CHANNELS`): ``"rgb"`` (H, W, 3) linear in [0, 1] with the
         background; ``"depth"`` (H, W) z-depth, 0 where empty; ``"normal"`` (H, W, 3) world
@@ -752,6 +758,7 @@ class Scene(_Handle):
         out = {n: np.empty(shapes[n], dtype=np.float32) for n in names}
         buffers = _ffi.langsvr_render_buffers()
         buffers.struct_size = sizeof(buffers)
+        buffers.supersample = float(supersample)
         for n, arr in out.items():
             buffers.channels |= CHANNELS[n]
             setattr(buffers, n, arr.ctypes.data_as(ctypes.POINTER(c_float)))

@@ -178,6 +178,7 @@ class langsvr_render_buffers(Structure):
         ("confidence", POINTER(c_float)),
         ("alpha", POINTER(c_float)),
         ("median_depth", POINTER(c_float)),
+        ("supersample", c_float),
     ]
 
 

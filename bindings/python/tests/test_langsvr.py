@@ -460,6 +460,11 @@ class TestRender(Base):
         # A single channel by name; the default is rgb.
         self.assertEqual(list(scene.render(cam, "depth")), ["depth"])
         np.testing.assert_array_equal(scene.render(cam)["rgb"], out["rgb"])
+        # Supersampling: 0 is the scene's own factor (1 for this CPU-trained scene); 2 averages.
+        np.testing.assert_array_equal(scene.render(cam, "depth", supersample=1.0)["depth"], out["depth"])
+        self.assertEqual(scene.render(cam, "depth", supersample=2.0)["depth"].shape, (h, w))
+        with self.assertRaises(langsvr.InvalidArgumentError):
+            scene.render(cam, "depth", supersample=0.5)
 
     def test_look_at_camera(self) -> None:
         scene = shared_scene()
