@@ -4,6 +4,7 @@
 // supersampled camera, on fresh random images.
 #include <doctest/doctest.h>
 
+#include <array>
 #include <cmath>
 #include <random>
 #include <vector>
@@ -31,7 +32,8 @@ TEST_CASE("downsample_channels: every channel is resize_area's box average") {
     const unsigned seed = std::random_device{}();
     INFO("seed " << seed);
     std::mt19937 rng(seed);
-    for (auto [W, H, w, h] : {std::array{15, 12, 10, 8}, std::array{7, 5, 7, 5}, std::array{23, 17, 16, 11}, std::array{9, 9, 1, 1}}) {
+    for (const std::array<int, 4> size : {std::array{15, 12, 10, 8}, std::array{7, 5, 7, 5}, std::array{23, 17, 16, 11}, std::array{9, 9, 1, 1}}) {
+        const int W = size[0], H = size[1], w = size[2], h = size[3];  // not bindings: clang 14 cannot capture them
         CAPTURE(W);
         CAPTURE(w);
         RenderResult<float> hi;
@@ -70,7 +72,8 @@ TEST_CASE("upsample_gradients is the adjoint of downsample_channels: <A x, y> = 
     const unsigned seed = std::random_device{}();
     INFO("seed " << seed);
     std::mt19937 rng(seed);
-    for (auto [W, H, w, h] : {std::array{15, 12, 10, 8}, std::array{600, 9, 400, 6}, std::array{13, 13, 12, 12}}) {
+    for (const std::array<int, 4> size : {std::array{15, 12, 10, 8}, std::array{600, 9, 400, 6}, std::array{13, 13, 12, 12}}) {
+        const int W = size[0], H = size[1], w = size[2], h = size[3];
         CAPTURE(W);
         CAPTURE(w);
         const int C = 3;
