@@ -20,9 +20,9 @@
 #include <cstring>
 #include <exception>
 #include <memory>
-#include <type_traits>
 
 #include "langsvr/common.h"
+#include "langsvr/render/area_resample.h"
 #include "langsvr/util/files.h"
 #include "langsvr/util/parallel.h"
 
@@ -566,9 +566,8 @@ ImageF to_image_float(const Image8& image) {
 
 namespace {
 
-// One axis of the box filter in exact integer arithmetic: in units of 1/dst of a source pixel,
-// output pixel o covers [o*src, (o+1)*src) and source pixel s covers [s*dst, (s+1)*dst), so
-// every overlap is an integer and the weights of one output sum to `src`.
+// One axis of the box filter, tabulated (render/area_resample.h has the exact integer overlaps:
+// the weights of one output sum to `src`).
 struct AxisTaps {
     std::vector<int> first;     // first source index per output
     std::vector<int> count;     // number of taps per output
@@ -582,72 +581,69 @@ AxisTaps axis_taps(int src, int dst) {
     t.count.resize(size_t(dst));
     t.offset.resize(size_t(dst));
     for (int o = 0; o < dst; ++o) {
-        const int64_t lo = int64_t(o) * src, hi = int64_t(o + 1) * src;
-        const int s0 = int(lo / dst), s1 = int(std::min<int64_t>((hi - 1) / dst, src - 1));
+        const int s0 = raster::area_first(o, src, dst), s1 = raster::area_last(o, src, dst);
         t.first[size_t(o)] = s0;
         t.count[size_t(o)] = s1 - s0 + 1;
         t.offset[size_t(o)] = t.weight.size();
-        for (int s = s0; s <= s1; ++s) {
-            const int64_t a = std::max(lo, int64_t(s) * dst), b = std::min(hi, int64_t(s + 1) * dst);
-            t.weight.push_back(b - a);
-        }
+        for (int s = s0; s <= s1; ++s) t.weight.push_back(raster::area_overlap(o, s, src, dst));
     }
     return t;
 }
 
-}  // namespace
-
-namespace {
-
-// The exact box average of `image` at the new size: the horizontal pass keeps numerators (scaled
-// by W), the vertical pass divides once by W*H. Integer samples sum exactly in int64_t (and are
-// rounded once); float samples sum in double.
-template <class T, class Sum>
-ImageT<T> resize_area_exact(const ImageT<T>& image, int new_width, int new_height) {
+template <class T>
+void check_resize(const ImageT<T>& image, int new_width, int new_height) {
     if (new_width <= 0 || new_height <= 0 || new_width > 65535 || new_height > 65535)
         throw Error(Status::invalid_argument, fmt::format("resize_area: invalid target size {}x{}", new_width, new_height));
     if (image.width <= 0 || image.height <= 0 || image.channels <= 0 ||
         image.data.size() != image.num_pixels() * size_t(image.channels))
         throw Error(Status::invalid_argument,
                     fmt::format("resize_area: invalid source image {}x{}x{}", image.width, image.height, image.channels));
-    if (new_width == image.width && new_height == image.height) return image;
-    const int W = image.width, H = image.height, C = image.channels;
-    const AxisTaps tx = axis_taps(W, new_width), ty = axis_taps(H, new_height);
-    std::vector<Sum> rows(size_t(H) * new_width * C);
-    for (int y = 0; y < H; ++y)
-        for (int x = 0; x < new_width; ++x)
-            for (int c = 0; c < C; ++c) {
-                Sum s = 0;
-                const size_t off = tx.offset[size_t(x)];
-                for (int k = 0; k < tx.count[size_t(x)]; ++k)
-                    s += Sum(tx.weight[off + size_t(k)]) * Sum(image.at(tx.first[size_t(x)] + k, y, c));
-                rows[(size_t(y) * new_width + x) * C + c] = s;
-            }
-    ImageT<T> out(new_width, new_height, C);
-    const int64_t den = int64_t(W) * H;
-    for (int y = 0; y < new_height; ++y)
-        for (int x = 0; x < new_width; ++x)
-            for (int c = 0; c < C; ++c) {
-                Sum s = 0;
-                const size_t off = ty.offset[size_t(y)];
-                for (int k = 0; k < ty.count[size_t(y)]; ++k)
-                    s += Sum(ty.weight[off + size_t(k)]) * rows[(size_t(ty.first[size_t(y)] + k) * new_width + x) * C + c];
-                if constexpr (std::is_integral_v<T>)
-                    out.at(x, y, c) = T(std::min<int64_t>(255, (s + den / 2) / den));
-                else
-                    out.at(x, y, c) = T(s / Sum(den));
-            }
-    return out;
 }
 
 }  // namespace
 
 Image8 resize_area(const Image8& image, int new_width, int new_height) {
-    return resize_area_exact<uint8_t, int64_t>(image, new_width, new_height);
+    check_resize(image, new_width, new_height);
+    if (new_width == image.width && new_height == image.height) return image;
+    const int W = image.width, H = image.height, C = image.channels;
+    const AxisTaps tx = axis_taps(W, new_width), ty = axis_taps(H, new_height);
+    // Horizontal pass keeps numerators (scaled by W); the vertical pass divides once by W*H,
+    // so the result is the exactly rounded box average for any ratio.
+    std::vector<int64_t> rows(size_t(H) * new_width * C);
+    for (int y = 0; y < H; ++y)
+        for (int x = 0; x < new_width; ++x)
+            for (int c = 0; c < C; ++c) {
+                int64_t s = 0;
+                const size_t off = tx.offset[size_t(x)];
+                for (int k = 0; k < tx.count[size_t(x)]; ++k)
+                    s += tx.weight[off + size_t(k)] * image.at(tx.first[size_t(x)] + k, y, c);
+                rows[(size_t(y) * new_width + x) * C + c] = s;
+            }
+    Image8 out(new_width, new_height, C);
+    const int64_t den = int64_t(W) * H;
+    for (int y = 0; y < new_height; ++y)
+        for (int x = 0; x < new_width; ++x)
+            for (int c = 0; c < C; ++c) {
+                int64_t s = 0;
+                const size_t off = ty.offset[size_t(y)];
+                for (int k = 0; k < ty.count[size_t(y)]; ++k)
+                    s += ty.weight[off + size_t(k)] * rows[(size_t(ty.first[size_t(y)] + k) * new_width + x) * C + c];
+                out.at(x, y, c) = uint8_t(std::min<int64_t>(255, (s + den / 2) / den));
+            }
+    return out;
 }
 
 ImageF resize_area(const ImageF& image, int new_width, int new_height) {
-    return resize_area_exact<float, double>(image, new_width, new_height);
+    check_resize(image, new_width, new_height);
+    if (new_width == image.width && new_height == image.height) return image;
+    // The per-pixel box average the supersampled training uses on the CPU and the GPU.
+    ImageF out(new_width, new_height, image.channels);
+    parallel_for(size_t(new_height), [&](size_t y, int) {
+        for (int x = 0; x < new_width; ++x)
+            raster::area_average_pixel(image.data.data(), image.width, image.height, image.channels, new_width, new_height, x, int(y),
+                                       &out.data[(y * size_t(new_width) + size_t(x)) * size_t(image.channels)]);
+    });
+    return out;
 }
 
 Image8 composite_rgba(const Image8& rgba, float background) {

@@ -4,12 +4,12 @@
 // supersampled camera, on fresh random images.
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <random>
 #include <vector>
 
-#include "langsvr/image.h"
 #include "langsvr/render/area_resample.h"
 #include "langsvr/render/supersample.h"
 #include "test_support.h"
@@ -26,9 +26,24 @@ std::vector<float> random_values(std::mt19937& rng, size_t n) {
     return v;
 }
 
+/// Output (x, y, c) of the w x h box average of src (W x H x C), from the pixels' overlaps in
+/// real coordinates: an independent reference for area_resample.h's integer arithmetic.
+double box_reference(const std::vector<float>& src, int W, int H, int C, int w, int h, int x, int y, int c) {
+    const double sx = double(W) / w, sy = double(H) / h;
+    double sum = 0, area = 0;
+    for (int j = 0; j < H; ++j)
+        for (int i = 0; i < W; ++i) {
+            const double ox = std::max(0.0, std::min((x + 1) * sx, i + 1.0) - std::max(x * sx, double(i)));
+            const double oy = std::max(0.0, std::min((y + 1) * sy, j + 1.0) - std::max(y * sy, double(j)));
+            sum += ox * oy * src[(size_t(j) * W + i) * C + c];
+            area += ox * oy;
+        }
+    return sum / area;
+}
+
 }  // namespace
 
-TEST_CASE("downsample_channels: every channel is resize_area's box average") {
+TEST_CASE("downsample_channels: every channel is the box average of the render") {
     const unsigned seed = std::random_device{}();
     INFO("seed " << seed);
     std::mt19937 rng(seed);
@@ -52,12 +67,12 @@ TEST_CASE("downsample_channels: every channel is resize_area's box average") {
         CHECK(lo.median_depth.empty());  // not rendered, not averaged
         CHECK(lo.confidence.empty());
         const auto check = [&](const std::vector<float>& src, const std::vector<float>& got, int C) {
-            ImageF img(W, H, C);
-            img.data = src;
-            const ImageF want = resize_area(img, w, h);
-            REQUIRE(got.size() == want.data.size());
+            REQUIRE(got.size() == size_t(w) * h * C);
             double worst = 0;
-            for (size_t i = 0; i < got.size(); ++i) worst = std::max(worst, std::abs(double(got[i]) - want.data[i]));
+            for (int y = 0; y < h; ++y)
+                for (int x = 0; x < w; ++x)
+                    for (int c = 0; c < C; ++c)
+                        worst = std::max(worst, std::abs(double(got[(size_t(y) * w + x) * C + c]) - box_reference(src, W, H, C, w, h, x, y, c)));
             CHECK(worst <= 2e-6);
         };
         check(hi.rgb, lo.rgb, 3);
